@@ -1,0 +1,5 @@
+import sys
+
+from r1det.cli import main
+
+sys.exit(main())

@@ -1,0 +1,276 @@
+"""The ``r1det`` command: YARP-like tools, the router, modules, the launcher, benchmarks, the demo.
+
+Bus flags (``--connect``, ``--listen``, ``--namespace``, ``--mode``, ``--bus-config``) follow the
+sub-command (``r1det name list --connect tcp/10.0.0.2:7447``); without them the environment and ``~/.config/r1det/bus.toml`` decide
+(see :mod:`r1det.bus.config`).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+from typing import Callable
+
+# Commands implemented elsewhere with their own ``main(argv)``, imported only when used.
+DELEGATED: dict[tuple[str, ...], str] = {
+    ("sim", "catalog"): "r1det.sim.commands:catalog_main",
+    ("sim", "snapshot"): "r1det.sim.commands:snapshot_main",
+    ("bench", "sim"): "r1det.sim.bench:main",
+    ("bench", "bus"): "r1det.bench.bus:main",
+    ("bench", "detector"): "r1det.bench.detector:main",
+    ("pretrain",): "r1det.detection.pretrain:main",
+    ("record",): "r1det.tools.recorder:record_main",
+    ("play",): "r1det.tools.recorder:play_main",
+    ("demo",): "r1det.demo:main",
+}
+
+
+def _bus_flags() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("bus")
+    g.add_argument("--connect", help="endpoints to connect to, comma-separated (default tcp/127.0.0.1:7447)")
+    g.add_argument("--listen", help="endpoints to listen on, comma-separated")
+    g.add_argument("--namespace", help="bus namespace (default 'default')")
+    g.add_argument("--mode", choices=["client", "peer", "router"], help="Zenoh session mode")
+    g.add_argument("--bus-config", help="bus TOML file (default $R1DET_BUS_CONFIG or ~/.config/r1det/bus.toml)")
+    return p
+
+
+def bus_config_from(args: argparse.Namespace):
+    from r1det.bus.config import load_bus_config
+
+    return load_bus_config(args.bus_config, connect=args.connect, listen=args.listen,
+                           namespace=args.namespace, mode=args.mode)
+
+
+def _node(args: argparse.Namespace, who: str):
+    from r1det.bus import Node
+
+    return Node(f"{who}-{os.getpid()}", bus_config_from(args))
+
+
+# ---------------------------------------------------------------- sub-commands
+def cmd_server(args: argparse.Namespace) -> int:
+    from r1det.bus.router import run_router
+
+    cfg = bus_config_from(args)
+    listen = tuple(args.listen.split(",")) if args.listen else cfg.connect
+    cfg = cfg.replace(listen=listen)
+    print(f"r1det server: router listening on {', '.join(cfg.listen)} (namespace-agnostic); Ctrl-C stops",
+          flush=True)
+    run_router(cfg)
+    return 0
+
+
+def cmd_name(args: argparse.Namespace) -> int:
+    from r1det.bus import list_ports
+
+    if args.what != "list":
+        print("usage: r1det name list", file=sys.stderr)
+        return 2
+    with _node(args, "name") as node:
+        ports = [p for p in list_ports(node) if not p.module.startswith(("name-",))]
+    rows = [("PORT", "KIND", "TYPE", "MODULE")] + [(p.name, p.kind, p.msg_type, p.module) for p in ports]
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    print(f"{len(ports)} ports")
+    return 0
+
+
+def cmd_read(args: argparse.Namespace) -> int:
+    from r1det.tools.portio import read_port
+
+    with _node(args, "read") as node:
+        try:
+            return read_port(node, args.port, count=args.count, as_json=args.json, timeout=args.timeout)
+        except KeyboardInterrupt:
+            return 0
+
+
+def cmd_write(args: argparse.Namespace) -> int:
+    from r1det.tools.portio import write_port
+
+    with _node(args, "write") as node:
+        return write_port(node, args.port)
+
+
+def cmd_rpc(args: argparse.Namespace) -> int:
+    from r1det.tools.console import rpc_console
+
+    with _node(args, "rpc") as node:
+        return rpc_console(node, args.port, args.command, timeout=args.timeout)
+
+
+def cmd_connect(args: argparse.Namespace) -> int:
+    from r1det.bus import connect, disconnect
+
+    with _node(args, args.cmd) as node:
+        fn = connect if args.cmd == "connect" else disconnect
+        result = fn(node, args.source, args.target)
+    if result.get("ok"):
+        print(f"ok {args.cmd}ed {args.source} -> {args.target}")
+        return 0
+    print(f"fail {result.get('error')}", file=sys.stderr)
+    return 1
+
+
+def cmd_ping(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from r1det.bus import admin, find_port
+
+    with _node(args, "ping") as node:
+        info = find_port(node, args.port)
+        if info is None:
+            print(f"fail no port {args.port} on the bus", file=sys.stderr)
+            return 1
+        times = []
+        for _ in range(args.count):
+            t0 = time.perf_counter()
+            result = admin(node, args.port, "info")
+            times.append((time.perf_counter() - t0) * 1e3)
+    if not result.get("ok"):
+        print(f"fail {result.get('error')}", file=sys.stderr)
+        return 1
+    result.pop("ok")
+    print(f"{args.port}: {info.kind} port of module {info.module}, type {info.msg_type}")
+    print(f"round trip: min {min(times):.3f} ms, median {sorted(times)[len(times) // 2]:.3f} ms over {len(times)}")
+    print(json.dumps(result))
+    return 0
+
+
+def cmd_module(args: argparse.Namespace) -> int:
+    from r1det.config import build_config, load_section, parse_overrides
+    from r1det.module import run_module
+    from r1det.modules import load_module_class
+
+    cls = load_module_class(args.kind)
+    values = load_section(args.config, args.section or args.kind)
+    values.update(parse_overrides(args.set or []))
+    if args.name:
+        values["name"] = args.name
+    try:
+        config = build_config(cls.Config, values)
+    except (ValueError, TypeError) as e:
+        print(f"error: bad configuration for module {args.kind}: {e}", file=sys.stderr)
+        return 2
+    from r1det.bus import BusError
+
+    try:
+        return run_module(cls, config, bus_config_from(args))
+    except BusError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from r1det.launcher import Launcher, load_manifest
+
+    manifest = load_manifest(args.manifest)
+    launcher = Launcher(manifest, bus_config_from(args))
+    return launcher.run(duration=args.duration)
+
+
+# ---------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    bus = _bus_flags()
+    p = argparse.ArgumentParser(prog="r1det",
+                                description="On-line object detection for the R1 robot, over Zenoh ports.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
+
+    s = sub.add_parser("server", parents=[bus], help="run the bus router (like `yarp server`)")
+    s.set_defaults(func=cmd_server)
+
+    s = sub.add_parser("name", parents=[bus], help="`r1det name list`: live ports")
+    s.add_argument("what", choices=["list"])
+    s.set_defaults(func=cmd_name)
+
+    s = sub.add_parser("read", parents=[bus], help="print the messages of an output port")
+    s.add_argument("port")
+    s.add_argument("--count", type=int, default=0, help="stop after N messages (0: never)")
+    s.add_argument("--timeout", type=float, default=None, help="stop after T seconds")
+    s.add_argument("--json", action="store_true", help="one JSON object per message")
+    s.set_defaults(func=cmd_read)
+
+    s = sub.add_parser("write", parents=[bus], help="send typed lines from stdin to an input port")
+    s.add_argument("port")
+    s.set_defaults(func=cmd_write)
+
+    s = sub.add_parser("rpc", parents=[bus], help="RPC console of a port (interactive or piped)")
+    s.add_argument("port")
+    s.add_argument("command", nargs="*", help="send this one command and exit")
+    s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each reply")
+    s.set_defaults(func=cmd_rpc)
+
+    for name in ("connect", "disconnect"):
+        s = sub.add_parser(name, parents=[bus], help=f"{name} an output port and an input port")
+        s.add_argument("source")
+        s.add_argument("target")
+        s.set_defaults(func=cmd_connect)
+
+    s = sub.add_parser("ping", parents=[bus], help="check that a port is alive and time a round trip")
+    s.add_argument("port")
+    s.add_argument("--count", type=int, default=5)
+    s.set_defaults(func=cmd_ping)
+
+    s = sub.add_parser("module", parents=[bus], help="run one module as this process")
+    s.add_argument("kind")
+    s.add_argument("--config", help="TOML file; its [<kind>] table (or --section) configures the module")
+    s.add_argument("--section", help="table of the config file to use")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one setting (repeatable)")
+    s.add_argument("--name", help="instance name (default: the module kind)")
+    s.set_defaults(func=cmd_module)
+
+    s = sub.add_parser("run", parents=[bus], help="launch an application manifest (ports/<app>.toml)")
+    s.add_argument("manifest")
+    s.add_argument("--duration", type=float, default=None, help="stop everything after T seconds")
+    s.set_defaults(func=cmd_run)
+
+    for words in DELEGATED:
+        if len(words) == 1:
+            sub.add_parser(words[0], add_help=False, help=f"see `r1det {words[0]} --help`")
+    for group in sorted({w[0] for w in DELEGATED if len(w) == 2}):
+        g = sub.add_parser(group, add_help=False, help="/".join(w[1] for w in DELEGATED if w[0] == group)
+                           + f": see `r1det {group} <what> --help`")
+        g.add_argument("what", nargs="?")
+    return p
+
+
+def _delegate(argv: list[str]) -> int | None:
+    """Run a delegated command if argv names one (after leading bus flags are peeled off)."""
+    for words, target in DELEGATED.items():
+        if tuple(argv[: len(words)]) == words:
+            mod, _, fn = target.partition(":")
+            main: Callable[[list[str]], int] = getattr(importlib.import_module(mod), fn)
+            return main(argv[len(words):])
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verbose = "-v" in argv[:1] or "--verbose" in argv[:1]
+    if verbose:
+        argv = argv[1:]
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    delegated = _delegate(argv)
+    if delegated is not None:
+        return delegated
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

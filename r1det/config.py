@@ -1,0 +1,86 @@
+"""Module configuration: a TOML table into a frozen dataclass, with ``--set key=value`` overrides.
+
+Values given with ``--set`` are parsed as TOML values (``3``, ``0.5``, ``true``, ``[1, 2]``,
+``"text"``); anything that does not parse as TOML is taken as a plain string, so
+``--set source=/data/frames`` works without quotes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any, Mapping, Sequence, TypeVar
+
+T = TypeVar("T")
+
+
+def parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["a=1", "b=x"]`` → ``{"a": 1, "b": "x"}``."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _coerce(name: str, hint: Any, value: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(name, inner[0], value) if len(inner) == 1 else value
+    if hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if hint is str and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return str(value)
+    if origin in (tuple, list) and isinstance(value, (list, tuple)):
+        elem = args[0] if args else Any
+        items = [_coerce(name, elem, v) for v in value] if elem is not Any and elem is not Ellipsis else list(value)
+        return tuple(items) if origin is tuple else items
+    if origin in (tuple, list) and isinstance(value, str):
+        return _coerce(name, hint, [v.strip() for v in value.split(",") if v.strip()])
+    if hint in (int, float, str, bool) and not isinstance(value, hint):
+        raise ValueError(f"setting {name!r} expects {hint.__name__}, got {value!r}")
+    if hint is int and isinstance(value, bool):
+        raise ValueError(f"setting {name!r} expects int, got {value!r}")
+    return value
+
+
+def build_config(cls: type[T], values: Mapping[str, Any]) -> T:
+    """Instantiate dataclass ``cls`` from a mapping, checking names and types."""
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = set(values) - known
+    if unknown:
+        raise ValueError(f"unknown settings {sorted(unknown)} for {cls.__name__}; known: {sorted(known)}")
+    kwargs = {k: _coerce(k, hints[k], v) for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def load_section(path: str | Path | None, section: str) -> dict[str, Any]:
+    """The ``[section]`` table of a TOML file (the whole file if it has no such table)."""
+    if path is None:
+        return {}
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    if section in data and isinstance(data[section], dict):
+        return dict(data[section])
+    if any(isinstance(v, dict) for v in data.values()):
+        raise ValueError(f"{path} has no [{section}] table")
+    return dict(data)
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}

@@ -1,0 +1,1 @@
+"""Perception: depth-blob ground truth for hand-held objects, gaze geometry."""

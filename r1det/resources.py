@@ -1,0 +1,14 @@
+"""Where the data folders (``ports/ fsm/ models/ sim/``) are, in a checkout or an installed wheel."""
+from __future__ import annotations
+
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def data_path(folder: str) -> Path:
+    """The folder shipped in the wheel (``r1det/_data/<folder>``) or at the top of a checkout."""
+    for candidate in (_PACKAGE / "_data" / folder, _PACKAGE.parent / folder):
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError(f"data folder {folder!r} not found (looked in the package and the checkout)")

@@ -1,0 +1,1 @@
+"""Command-line tools mirroring YARP's (name list, read, write, rpc, connect, ping)."""
