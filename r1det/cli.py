@@ -100,6 +100,10 @@ def cmd_write(args: argparse.Namespace) -> int:
 def cmd_rpc(args: argparse.Namespace) -> int:
     from r1det.tools.console import rpc_console
 
+    if not args.command and sys.stdin.isatty():
+        # readline must be loaded before the Zenoh session starts its threads: imported later, the
+        # process hangs at exit (a Zenoh runtime thread outlives the main thread).
+        import readline  # noqa: F401
     with _node(args, "rpc") as node:
         return rpc_console(node, args.port, args.command, timeout=args.timeout)
 

@@ -1,0 +1,165 @@
+"""Feature extractor of the on-line stage: frozen backbone -> neck -> RPN -> MultiScaleRoIAlign -> TwoMLPHead.
+
+``FeatureExtractor.extract(images, mode)`` returns, per image, the proposals and their fc7 features: the
+input of the FALKON classifiers and the RLS refiner. Features are returned raw; ``extractor.normalizer``
+holds the pre-training statistics the on-line stage applies.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+import r1det
+from r1det.detection.backbone import EfficientNetLite0Backbone, images_to_tensor
+from r1det.detection.feature_stats import PretrainNormalizer
+from r1det.detection.offline_stage import OfflineStage, padded_size
+from r1det.detection.offline_weights import load_stage
+
+WEIGHTS_FILENAME = "offline_stage.pt"
+MODES = ("train", "test")
+
+
+def shipped_weights_path() -> Path:
+    """Where the shipped weights are: package data ``r1det/models/`` (installed wheel) or the repository's
+    top-level ``models/`` (source checkout). Raises FileNotFoundError saying where it looked."""
+    candidates = []
+    try:
+        candidates.append(Path(str(importlib.resources.files("r1det") / "models" / WEIGHTS_FILENAME)))
+    except (ModuleNotFoundError, TypeError):
+        pass
+    candidates.append(Path(r1det.__file__).resolve().parent.parent / "models" / WEIGHTS_FILENAME)
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise FileNotFoundError(
+        f"shipped off-line stage weights '{WEIGHTS_FILENAME}' not found (looked in {[str(c) for c in candidates]}); "
+        "run `r1det pretrain --out models` to create them")
+
+
+@dataclass(frozen=True)
+class ExtractorConfig:
+    """train_proposals / test_proposals: RoIs per image in each mode (500 / 300, authors' values);
+    batch_size: images per backbone batch."""
+
+    train_proposals: int = 500
+    test_proposals: int = 300
+    batch_size: int = 8
+
+    def __post_init__(self) -> None:
+        if min(self.train_proposals, self.test_proposals, self.batch_size) <= 0:
+            raise ValueError("train_proposals, test_proposals and batch_size must be positive")
+
+
+class FeatureExtractor:
+    """Region proposals + RoI features of images.
+
+    Args:
+        stage: trained neck + RPN + RoI head (eval mode is enforced).
+        normalizer: pre-training feature statistics.
+        backbone: the frozen trunk; built from the packaged ImageNet weights when None.
+    """
+
+    def __init__(self, stage: OfflineStage, normalizer: PretrainNormalizer,
+                 backbone: EfficientNetLite0Backbone | None = None, config: ExtractorConfig = ExtractorConfig()) -> None:
+        if normalizer.feature_dim != stage.feature_dim:
+            raise ValueError(f"normalizer dim {normalizer.feature_dim} != stage feature dim {stage.feature_dim}")
+        limit = stage.rpn._post_nms_top_n["testing"]
+        if max(config.train_proposals, config.test_proposals) > limit:
+            raise ValueError(f"the stage's RPN keeps at most {limit} proposals per image in eval mode")
+        self.stage = stage.eval()
+        self.normalizer = normalizer
+        self.backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
+        self.config = config
+
+    @classmethod
+    def from_weights(cls, path: Path | None = None, config: ExtractorConfig = ExtractorConfig()) -> "FeatureExtractor":
+        """Load ``path`` (default: the shipped weights, see :func:`shipped_weights_path`)."""
+        loaded = load_stage(Path(path) if path is not None else shipped_weights_path())
+        return cls(loaded.stage, loaded.normalizer, config=config)
+
+    @property
+    def feature_dim(self) -> int:
+        return self.stage.feature_dim
+
+    @property
+    def classes(self) -> list[str]:
+        """Pre-training instance names of the stage's box predictor."""
+        return self.stage.classes
+
+    @torch.no_grad()
+    def trunk(self, images: list[np.ndarray]) -> tuple["OrderedDict[str, Tensor]", list[tuple[int, int]]]:
+        """Frozen trunk features of same-sized images, padded to the stage's size_divisible.
+
+        Returns: ({level: Tensor[B, C, h, w]}, B (H, W) sizes in pixels).
+        """
+        x = images_to_tensor(images)  # [B, 3, H, W]
+        h, w = x.shape[-2:]
+        ph, pw = padded_size(h, w, self.stage.config.size_divisible)
+        x = F.pad(x, (0, pw - w, 0, ph - h))  # 0 = mid-grey after normalisation
+        return self.backbone(x), [(int(h), int(w))] * x.shape[0]
+
+    @torch.no_grad()
+    def extract_from_trunk(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]],
+                           mode: str = "test", boxes: Sequence[Tensor] | None = None) -> list[tuple[Tensor, Tensor]]:
+        """As :meth:`extract`, from precomputed trunk features (used by pre-training's cache)."""
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        top_n = self.config.train_proposals if mode == "train" else self.config.test_proposals
+        feats, proposals = self.stage.propose(trunk, image_sizes)
+        proposals = [p[:top_n] for p in proposals]  # sorted by objectness: the best top_n
+        if boxes is not None:
+            # the caller's boxes first, unchanged, as Faster R-CNN appends the ground truth to its proposals
+            proposals = [torch.cat([b.to(p), p]) for b, p in zip(boxes, proposals)]
+        features = self.stage.roi_features(feats, proposals, image_sizes)
+        return [(p.float().contiguous(), f.float().contiguous()) for p, f in zip(proposals, features)]
+
+    def extract(self, images: Sequence[np.ndarray], mode: str = "test",
+                boxes: Sequence[Tensor] | None = None) -> list[tuple[Tensor, Tensor]]:
+        """Proposals and features per image (the ``extractor_protocol.FeatureExtractor`` contract).
+
+        Args:
+            images: uint8 RGB arrays [H, W, 3] (sizes may differ between images).
+            mode: "train" (500 proposals per image) or "test" (300).
+            boxes: optional, per image Tensor[G_i, 4] xyxy pixels (e.g. the ground truth) whose features
+                are wanted too; they come first in image i's output, unchanged and in order.
+        Returns:
+            list of (proposals float32 Tensor[R, 4] xyxy pixels inside the image, the RPN's sorted by
+            decreasing objectness; features float32 Tensor[R, feature_dim] raw fc7), on the CPU.
+        """
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if not isinstance(images, Sequence) or isinstance(images, np.ndarray):
+            raise ValueError("images is expected to be a list of uint8 arrays of shape [H, W, 3]")
+        if boxes is not None:
+            boxes = [_check_boxes(b, i) for i, b in enumerate(boxes)]
+            if len(boxes) != len(images):
+                raise ValueError(f"got {len(boxes)} box sets for {len(images)} images")
+        out: list[tuple[Tensor, Tensor]] = []
+        start = 0
+        while start < len(images):
+            # a batch of consecutive same-sized images
+            end = start + 1
+            while (end < len(images) and end - start < self.config.batch_size
+                   and getattr(images[end], "shape", None) == getattr(images[start], "shape", None)):
+                end += 1
+            trunk, sizes = self.trunk(list(images[start:end]))
+            out.extend(self.extract_from_trunk(trunk, sizes, mode, None if boxes is None else boxes[start:end]))
+            start = end
+        return out
+
+
+def _check_boxes(b: Tensor, i: int) -> Tensor:
+    if not isinstance(b, Tensor) or b.ndim != 2 or b.shape[1] != 4:
+        raise ValueError(f"boxes[{i}] is expected to be Tensor[G, 4] xyxy pixels, got {getattr(b, 'shape', b)}")
+    if not torch.isfinite(b).all():
+        raise ValueError(f"boxes[{i}] has non-finite values")
+    return b.float()

@@ -1,0 +1,1 @@
+"""Evaluation: Pascal VOC 2007 mAP and report figures."""
