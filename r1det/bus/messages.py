@@ -6,11 +6,18 @@ sending port unless the sender chose one, e.g. to match a frame's RGB, depth and
 a fixed dtype per field. :func:`decode` validates everything (type tag, keys, dtypes, shapes, finite
 boxes) and raises :class:`DecodeError` for anything else, so a port can drop and count bad input.
 
+Wire format: ``u32 little-endian N`` · ``N bytes of msgpack map`` · the arrays' raw bytes, in order.
+In the map an array is ``{"shape": [...], "oob": i}`` and ``"_oob"`` lists the byte length of each
+array. Keeping the arrays out of the msgpack map (instead of msgpack ``bin`` values) saves a copy of
+every image on both sides: msgpack would copy a 0.9 MB frame into its buffer when packing and into a
+new ``bytes`` when unpacking, which cost 3/4 of the image throughput in ``r1det bench bus``.
+
 Decoded arrays are read-only views on the received bytes (no copy); ``.copy()`` them to modify.
 """
 from __future__ import annotations
 
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -31,9 +38,18 @@ def _now() -> float:
 
 # ---------------------------------------------------------------- array helpers
 
-def _pack_array(a: np.ndarray, dtype: str) -> dict[str, Any]:
-    a = np.ascontiguousarray(a, dtype=dtype)
-    return {"shape": list(a.shape), "data": memoryview(a).cast("B") if a.size else b""}
+class _Buffer:
+    """An array on its way out: replaced by ``{"shape", "oob"}`` when the message is framed."""
+
+    __slots__ = ("shape", "view")
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.shape = list(a.shape)
+        self.view = memoryview(a).cast("B") if a.size else memoryview(b"")
+
+
+def _pack_array(a: np.ndarray, dtype: str) -> _Buffer:
+    return _Buffer(np.ascontiguousarray(a, dtype=dtype))
 
 
 def _unpack_array(d: Any, dtype: str, what: str, ndim: int | None = None) -> np.ndarray:
@@ -44,7 +60,7 @@ def _unpack_array(d: Any, dtype: str, what: str, ndim: int | None = None) -> np.
         raise DecodeError(f"{what}: bad shape {shape!r}")
     if ndim is not None and len(shape) != ndim:
         raise DecodeError(f"{what}: expected {ndim} dimensions, got shape {shape}")
-    if not isinstance(data, (bytes, bytearray)):
+    if not isinstance(data, (bytes, bytearray, memoryview)):
         raise DecodeError(f"{what}: data must be bytes")
     dt = np.dtype(dtype)
     if len(data) != math.prod(shape) * dt.itemsize:
@@ -455,21 +471,66 @@ def _decode_map(d: Any, expected: type[Message] | None) -> Message:
         raise DecodeError(f"{tag}: {e}") from None
 
 
+def _extract_buffers(obj: Any, buffers: list[memoryview]) -> Any:
+    if isinstance(obj, _Buffer):
+        buffers.append(obj.view)
+        return {"shape": obj.shape, "oob": len(buffers) - 1}
+    if isinstance(obj, dict):
+        return {k: _extract_buffers(v, buffers) for k, v in obj.items()}
+    return obj
+
+
+def _attach_buffers(obj: Any, buffers: list[memoryview]) -> Any:
+    if isinstance(obj, dict):
+        if "oob" in obj and "shape" in obj:
+            i = obj["oob"]
+            if not isinstance(i, int) or not 0 <= i < len(buffers):
+                raise DecodeError(f"array refers to buffer {i!r} of {len(buffers)}")
+            return {"shape": obj["shape"], "data": buffers[i]}
+        return {k: _attach_buffers(v, buffers) for k, v in obj.items()}
+    return obj
+
+
+_HEADER = struct.Struct("<I")
+
+
 def encode(msg: Message) -> bytes:
-    """Serialise a message to msgpack bytes."""
-    return msgpack.packb(_encode_map(msg), use_bin_type=True)
+    """Serialise a message: length-prefixed msgpack map followed by its arrays' bytes."""
+    buffers: list[memoryview] = []
+    header = _extract_buffers(_encode_map(msg), buffers)
+    header["_oob"] = [b.nbytes for b in buffers]
+    packed = msgpack.packb(header, use_bin_type=True)
+    return b"".join([_HEADER.pack(len(packed)), packed, *buffers])
 
 
 def decode(payload: bytes, expected: type[Message] | None = None, max_size: int = 64 * 1024 * 1024) -> Message:
-    """Parse and validate msgpack bytes; raise DecodeError for anything not a valid ``expected``."""
+    """Parse and validate a payload; raise DecodeError for anything not a valid ``expected``."""
     if len(payload) > max_size:
         raise DecodeError(f"payload of {len(payload)} bytes exceeds the {max_size}-byte limit")
+    if len(payload) < _HEADER.size:
+        raise DecodeError(f"payload of {len(payload)} bytes is too short for a message")
+    (n,) = _HEADER.unpack_from(payload)
+    if n > len(payload) - _HEADER.size or n > 1 << 20:
+        raise DecodeError(f"header length {n} does not fit a {len(payload)}-byte payload")
+    view = memoryview(payload)
     try:
-        d = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=max_size,
-                            max_str_len=1 << 20, max_array_len=1 << 20, max_map_len=1 << 10)
+        d = msgpack.unpackb(view[_HEADER.size:_HEADER.size + n], raw=False, strict_map_key=True,
+                            max_bin_len=1 << 20, max_str_len=1 << 20, max_array_len=1 << 16, max_map_len=1 << 10)
     except Exception as e:  # msgpack raises several unrelated types on garbage
         raise DecodeError(f"not msgpack: {type(e).__name__}: {e}") from None
-    return _decode_map(d, expected)
+    if not isinstance(d, dict):
+        raise DecodeError("payload is not a msgpack map")
+    lengths = d.pop("_oob", None)
+    if not isinstance(lengths, list) or not all(isinstance(x, int) and x >= 0 for x in lengths):
+        raise DecodeError("missing or bad buffer table")
+    offset = _HEADER.size + n
+    if offset + sum(lengths) != len(payload):
+        raise DecodeError(f"buffers of {sum(lengths)} bytes do not fill the {len(payload) - offset} bytes after the header")
+    buffers = []
+    for length in lengths:
+        buffers.append(view[offset:offset + length])
+        offset += length
+    return _decode_map(_attach_buffers(d, buffers), expected)
 
 
 def message_type(name: str) -> type[Message]:

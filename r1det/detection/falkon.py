@@ -73,9 +73,11 @@ class GaussianKernel:
             sq1 = (X1 * X1).sum(dim=1)
         if sq2 is None:
             sq2 = (X2 * X2).sum(dim=1)
-        out = X1 @ X2.T  # [N, M]
-        out.mul_(-2.0).add_(sq1[:, None]).add_(sq2[None, :]).clamp_(min=0.0)
-        return out.mul_(-0.5 / (self.sigma * self.sigma)).exp_()
+        gamma = 0.5 / (self.sigma * self.sigma)
+        # -gamma * (|x|^2 - 2 x.y + |y|^2) in one addmm and one add; clamp at 0 against round-off
+        out = torch.addmm((-gamma * sq1)[:, None], X1, X2.T, beta=1.0, alpha=2.0 * gamma)  # [N, M]
+        out.add_((-gamma * sq2)[None, :]).clamp_(max=0.0)
+        return out.exp_()
 
     def _blocks(self, n: int) -> range:
         return range(0, n, self.block_rows)
@@ -284,6 +286,8 @@ class Falkon:
         self.centres_: torch.Tensor | None = None  # [M, D]
         self.alpha_: torch.Tensor | None = None  # [M, T]
         self.iterations_: int = 0
+        # predictions on the training points, kept when K_nM was stored (None when streamed)
+        self.fitted_values_: torch.Tensor | None = None
         self._single_output = False
 
     # -- fit: the recipe of Algorithm 1 ------------------------------------------------------------
@@ -308,6 +312,9 @@ class Falkon:
         self.centres_ = centres
         self.alpha_ = precond.apply(result.x)
         self.iterations_ = result.iterations
+        knm = getattr(knm_t_times, "knm", None)
+        fitted = knm @ self.alpha_ if knm is not None else None
+        self.fitted_values_ = None if fitted is None else (fitted[:, 0] if self._single_output else fitted)
         return self
 
     def _as_targets(self, X: torch.Tensor, Y: torch.Tensor) -> torch.Tensor:
@@ -349,6 +356,7 @@ class Falkon:
                 inner += w
             return knm.T @ inner
 
+        apply.knm = knm  # type: ignore[attr-defined]  # lets fit() return fitted values for free
         return apply
 
     # -- inference and state ------------------------------------------------------------------------

@@ -100,7 +100,7 @@ class Minibootstrap:
                 sizes.append(0)
                 continue
             model = self.train_step(positives, negatives[cache], gen)
-            cache = self.evict_easy(model, negatives, cache)
+            cache = self.evict_easy(model, negatives, cache, n_positives=positives.shape[0])
             sizes.append(int(cache.numel()))
         return MinibootstrapResult(model, cache.cpu(), sizes, len(batches))
 
@@ -137,7 +137,17 @@ class Minibootstrap:
         scores = model.predict(negatives[batch])
         return batch[scores > self.config.hard_threshold]
 
-    def evict_easy(self, model: Falkon, negatives: torch.Tensor, cache: torch.Tensor) -> torch.Tensor:
-        """Drop cached indices whose score is below ``easy_threshold``."""
-        scores = model.predict(negatives[cache])
+    def evict_easy(
+        self, model: Falkon, negatives: torch.Tensor, cache: torch.Tensor, n_positives: int | None = None
+    ) -> torch.Tensor:
+        """Drop cached indices whose score is below ``easy_threshold``.
+
+        When ``model`` was just trained on ``positives + negatives[cache]`` (pass ``n_positives``),
+        its fitted values are the cache's scores, so no kernel is recomputed.
+        """
+        fitted = model.fitted_values_
+        if n_positives is not None and fitted is not None and fitted.shape[0] == n_positives + cache.numel():
+            scores = fitted[n_positives:]
+        else:
+            scores = model.predict(negatives[cache])
         return cache[scores >= self.config.easy_threshold]

@@ -288,7 +288,13 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "| scenes | frames | gt boxes | recall |", "|---|---|---|---|"]
     for kind, v in r.items():
         lines.append(f"| {kind} | {v['frames']} | {v['total']} | {v['recall']:.4f} |")
-    lines += ["", "## Reproduce", "```", metrics["command"], "```",
+    lines += ["", "## Intended use and limits",
+              "- Input: RGB frames at about 320x240 (the anchors and the RoI level rule are set for objects of",
+              "  8-250 px). Output: up to 500 (train) / 300 (test) proposals per frame and their 1024-d fc7",
+              "  features, normalised on-line with the statistics stored here (mean norm 20 after normalisation).",
+              "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
+              "- The box predictor over the pre-training instances is kept only to initialise baselines.",
+              "", "## Reproduce", "```", metrics["command"], "```",
               "Measure recall only: `python -m r1det.detection.pretrain --eval-only`.", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
 

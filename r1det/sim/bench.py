@@ -8,16 +8,25 @@ import platform
 import time
 
 
-def _measure(sim, frames: int, step: bool) -> float:
-    """Frames per second of ``render(("head",))`` (after ``step()`` when ``step``)."""
+def _measure(sim, frames: int, step: bool, repeats: int = 3) -> tuple[float, float]:
+    """Frames per second of ``render(("head",))`` (after ``step()`` when ``step``).
+
+    The frames are timed in ``repeats`` chunks; returns (best chunk, median chunk) so that a burst of
+    load from other processes on a shared machine shows as a gap between the two.
+    """
     for _ in range(5):
         sim.render(("head",))
-    t0 = time.perf_counter()
-    for _ in range(frames):
-        if step:
-            sim.step()
-        sim.render(("head",))
-    return frames / (time.perf_counter() - t0)
+    rates = []
+    chunk = max(1, frames // repeats)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(chunk):
+            if step:
+                sim.step()
+            sim.render(("head",))
+        rates.append(chunk / (time.perf_counter() - t0))
+    rates.sort()
+    return rates[-1], rates[len(rates) // 2]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,10 +75,12 @@ def main(argv: list[str] | None = None) -> int:
                 sim.scene_handheld(test, "mixed")
             else:
                 sim.scene_table(4, "A")
+            best, median = _measure(sim, a.frames, step=False)
+            best_s, median_s = _measure(sim, a.frames, step=True)
             rows.append({
                 "scenario": scenario, "width": w, "height": h, "shadows": shadows, "msaa": msaa,
-                "fps_render": _measure(sim, a.frames, step=False),
-                "fps_step_render": _measure(sim, a.frames, step=True),
+                "fps_render": best, "fps_render_median": median,
+                "fps_step_render": best_s, "fps_step_render_median": median_s,
                 "scene_switch_ms": switch_ms, "build_s": build_s,
             })
         sim.close()
@@ -77,11 +88,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"r1det sim benchmark: full head frame = RGB + depth + ground-truth boxes; {a.frames} frames each")
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"load average (1 min) before {load_before[0]:.2f} / after {load_after[0]:.2f}")
-    print(f"{'scenario':<9} {'size':>8} {'shadows':>7} {'msaa':>4} {'render fps':>10} {'step+render fps':>15} "
-          f"{'scene switch ms':>15}")
+    print("fps = best / median of 3 chunks; 'step+render' adds one physics + teacher step per frame")
+    print(f"{'scenario':<9} {'size':>8} {'shadows':>7} {'msaa':>4} {'render fps':>13} {'step+render fps':>15} "
+          f"{'switch ms':>9} {'build s':>7}")
     for r in rows:
         print(f"{r['scenario']:<9} {r['width']:>4}x{r['height']:<3} {str(r['shadows']):>7} {r['msaa']:>4} "
-              f"{r['fps_render']:>10.1f} {r['fps_step_render']:>15.1f} {r['scene_switch_ms']:>15.2f}")
+              f"{r['fps_render']:>6.1f}/{r['fps_render_median']:<6.1f} "
+              f"{r['fps_step_render']:>7.1f}/{r['fps_step_render_median']:<7.1f} "
+              f"{r['scene_switch_ms']:>9.2f} {r['build_s']:>7.2f}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"frames": a.frames, "cpus": os.cpu_count(), "loadavg_before": load_before,

@@ -58,14 +58,27 @@ def test_garbage_and_wrong_type_raise_decode_error(bad):
         decode(bad, Image)
 
 
-def test_wrong_shape_nan_boxes_and_oversize_rejected():
+def reframe(payload: bytes, mutate) -> bytes:
+    """Decode a payload's msgpack header, let ``mutate`` change it, and frame it again."""
+    import struct
+
     import msgpack
 
-    msg = Image.rgb(np.zeros((10, 10, 3), np.uint8))
-    d = msgpack.unpackb(encode(msg))
-    d["width"] = 11  # data no longer fills width × height
+    (n,) = struct.unpack_from("<I", payload)
+    header = msgpack.unpackb(payload[4:4 + n])
+    mutate(header)
+    packed = msgpack.packb(header)
+    return struct.pack("<I", len(packed)) + packed + payload[4 + n:]
+
+
+def test_wrong_shape_nan_boxes_and_oversize_rejected():
+    payload = encode(Image.rgb(np.zeros((10, 10, 3), np.uint8)))
     with pytest.raises(DecodeError, match="does not match"):
-        decode(msgpack.packb(d), Image)
+        decode(reframe(payload, lambda h: h.update(width=11)), Image)  # data no longer fills width × height
+    with pytest.raises(DecodeError, match="do not fill"):
+        decode(payload[:-1], Image)  # truncated
+    with pytest.raises(DecodeError, match="buffer"):
+        decode(reframe(payload, lambda h: h["data"].update(oob=5)), Image)
     nan = Detections(image_seq=0, boxes=[[0, 0, 1, 1]], scores=[1.0], labels=["a"])
     nan.boxes[0, 0] = np.nan
     with pytest.raises(DecodeError, match="finite"):

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from r1det.bus import Detections, Image, RpcError, connect, disconnect, list_ports
+from r1det.bus import Detections, Image, RpcError, connect, disconnect, encode, list_ports
+from tests.bus.test_messages import reframe
 from r1det.bus import names
 from tests.conftest import wait_until
 
@@ -114,10 +115,12 @@ def test_rpc_builtins_unknown_command_and_missing_port(pipeline, node):
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(payload=st.one_of(
     st.binary(max_size=4096),
-    st.builds(lambda w, h: __import__("msgpack").packb(
-        {"_t": "Image", "seq": 1, "stamp": 0.0, "width": w, "height": h, "encoding": "depth32f",
-         "data": {"shape": [h, w], "data": b"\x00" * 15}}), st.integers(-5, 64), st.integers(-5, 64)),  # never fills a float32 grid
+    # well-framed depth images whose announced size does not match their data
+    st.tuples(st.integers(-5, 64), st.integers(-5, 64)).filter(lambda wh: wh != (2, 2)).map(
+        lambda wh: reframe(encode(Image.depth(np.zeros((2, 2), np.float32))),
+                           lambda m: m.update(width=wh[0], height=wh[1]))),
     st.just("huge"),  # replaced below by 70 MB, over the 64 MB payload limit (kept out of hypothesis' repr)
+    st.just("detections"),  # a valid message of the wrong type
 ))
 def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, payload):
     key = names.data_key(node.namespace, "/camera/depthImage:o")  # the blobber listens to this key
@@ -125,6 +128,8 @@ def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, pa
     before = json.loads(client.call("status")[3:])["dropped_bad"]
     if payload == "huge":
         payload = b"\x00" * (70 * 1024 * 1024)
+    elif payload == "detections":
+        payload = encode(Detections(image_seq=0))
     import zenoh
 
     node.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)

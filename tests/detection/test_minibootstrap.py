@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 import torch
 
-from r1det.detection.config import FalkonConfig, MinibootstrapConfig
+from r1det.detection.config import FalkonConfig, FalkonOptions, MinibootstrapConfig
 from r1det.detection.minibootstrap import Minibootstrap, negative_mask, select_centres
 
 D = 4
@@ -35,9 +35,11 @@ CONFIG = MinibootstrapConfig(
 )
 
 
-def test_hard_negatives_kept_easy_evicted():
+@pytest.mark.parametrize("cache_bytes", [0, 1 << 28])  # eviction scores predicted / fitted values
+def test_hard_negatives_kept_easy_evicted(cache_bytes):
     positives, negatives = make_data(hard_radius=None)
-    result = Minibootstrap(CONFIG).fit(positives, negatives)
+    falkon = dataclasses.replace(CONFIG.falkon, options=FalkonOptions(kernel_cache_bytes=cache_bytes))
+    result = Minibootstrap(dataclasses.replace(CONFIG, falkon=falkon)).fit(positives, negatives)
     kept = set(result.hard_negative_indices.tolist())
     hard = set(range(900, 1000))
     assert result.n_batches == 5 and len(result.cache_sizes) == 5
