@@ -115,6 +115,9 @@ class OutPort(_Port):
         """Whether any input port is connected to this one right now."""
         return bool(self._pub.matching_status.matching)
 
+    def info(self) -> dict:
+        return {**super().info(), "readers": self.has_readers()}
+
     def close(self) -> None:
         if not self._closed:
             self._pub.undeclare()
@@ -238,13 +241,16 @@ class InPort(_Port):
             return len(self._buf)
 
     def _callback_loop(self) -> None:
-        while not self._closed:
+        while True:
             msg = self.read(timeout=0.2)
-            if msg is not None:
-                try:
-                    self._callback(msg)
-                except Exception:
-                    log.exception("%s: callback failed", self.name)
+            if msg is None:
+                if self._closed:  # closed and drained
+                    return
+                continue
+            try:
+                self._callback(msg)
+            except Exception:
+                log.exception("%s: callback failed", self.name)
 
     def close(self) -> None:
         with self._cond:

@@ -29,6 +29,7 @@ class CameraConfig(ModuleConfig):
     prefix: str = "/camera"
     rate: float = 30.0
     loop: bool = True
+    paused: bool = False  # start paused (``resume`` on the RPC port starts the stream)
     width: int = 0   # 0: keep the source size
     height: int = 0
 
@@ -109,7 +110,7 @@ class CameraModule(Module):
         self.source = open_source(cfg.source, cfg.loop)
         self.rgb_out = self.node.out_port(f"{cfg.prefix}/rgbImage:o", Image)
         self.depth_out = self.node.out_port(f"{cfg.prefix}/depthImage:o", Image)
-        self.paused = False
+        self.paused = cfg.paused
         self.finished = False
         self.published = 0
         self.next_t = time.monotonic()
