@@ -208,11 +208,11 @@ class OnlineDetector:
             result.append((props.float().cpu(), feats.cpu()))
         return result
 
-    def _normalise(self, feats: torch.Tensor) -> torch.Tensor:
-        """The extractor's normalisation, in place on a float32 tensor the caller owns."""
+    def _normalise(self, feats: torch.Tensor, inplace: bool = True) -> torch.Tensor:
+        """The extractor's normalisation; in place by default, for fresh tensors from the dataset."""
         if self.extractor.normalizer is None:
             return feats
-        return self.extractor.normalizer(feats, inplace=True)
+        return self.extractor.normalizer(feats, inplace=inplace)
 
     def _train_class(self, label: str, n_batches: int) -> ClassReport:
         """Minibootstrap the classifier and fit the refiner of one class from the dataset."""
@@ -243,7 +243,7 @@ class OnlineDetector:
         proposals, feats = self._extract([image], "test")[0]
         if proposals.shape[0] == 0:
             return Detections.empty()
-        feats = self._normalise(feats.float())
+        feats = self._normalise(feats.float(), inplace=False)  # the extractor may keep its output
         names = self.classes
         scores = torch.stack([self._classifiers[n].predict(feats) for n in names], dim=1)  # [R, C]
         rows, cols = torch.nonzero(scores > self.config.score_threshold, as_tuple=True)

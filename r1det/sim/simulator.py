@@ -1,8 +1,9 @@
 """The simulator: R1 in a room with a teacher (hand-held scenes) or at a table (table-top scenes)."""
 from __future__ import annotations
 
+import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -81,9 +82,8 @@ class Simulator:
         self._renderer = CameraRenderer(self.model, self.config.width, self.config.height)
         self._renderer.shadows = self.config.shadows
         self._option = mujoco.MjvOption()
-        # a whole number of physics steps per frame, so stamps advance by exactly 1 / rate_hz
-        self._n_sub = max(1, int(np.ceil(1.0 / (self.config.rate_hz * self.model.opt.timestep) - 1e-9)))
-        self.model.opt.timestep = 1.0 / (self.config.rate_hz * self._n_sub)
+        self._base_timestep = float(self.model.opt.timestep)
+        self.set_rate(self.config.rate_hz)
         self._seq = 0
         self._t_scene = 0.0
         self._motion: HandheldMotion | None = None
@@ -92,6 +92,17 @@ class Simulator:
         self.scene: SceneInfo = SceneInfo(kind="table", objects=[])
         self._last_call: tuple = ()
         self.scene_table(0, "A")
+
+    def set_rate(self, rate_hz: float) -> None:
+        """Change the frame rate: ``step()`` then advances ``1 / rate_hz`` seconds.
+
+        Raises:
+            ValueError: outside 1..500 frames per second.
+        """
+        self.config = replace(self.config, rate_hz=float(rate_hz))  # validates
+        # a whole number of physics steps (about 2 ms each) per frame, so stamps advance by exactly 1 / rate_hz
+        self._n_sub = max(1, int(np.ceil(1.0 / (self.config.rate_hz * self._base_timestep) - 1e-9)))
+        self.model.opt.timestep = 1.0 / (self.config.rate_hz * self._n_sub)
 
     # ------------------------------------------------------------------ robot
     @property
@@ -162,6 +173,8 @@ class Simulator:
         head.diffuse[:] = (0.3, 0.3, 0.32) if room == "handheld" else (0.2, 0.18, 0.15)
 
     def _rng(self, seed: int, *key: int) -> np.random.Generator:
+        if not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"scene seed must be a non-negative integer, got {seed!r}")
         return np.random.default_rng([self.config.seed, int(seed), *key])
 
     def scene_handheld(self, name: str, motion: str = "mixed", seed: int = 0) -> SceneInfo:
@@ -220,8 +233,7 @@ class Simulator:
                 raise ValueError(f"objects must be 1..10 distinct catalog names, got {names}")
             for n in names:
                 self.catalog.get(n)
-        key = sum(ord(c) * 31**k for k, c in enumerate("".join(names))) % (2**31)
-        rng = self._rng(seed, 2, key, ord(arrangement))
+        rng = self._rng(seed, 2, zlib.crc32(",".join(names).encode()), ord(arrangement))
         self._set_room("table")
         self._show_only(names)
         self._motion, self._held = None, None

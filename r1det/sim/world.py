@@ -18,7 +18,7 @@ from .assets import asset_dir
 from .catalog import Catalog
 from .config import CAMERAS, JOINT_NAMES, SimConfig
 from .meshes import box
-from .objects import HIDDEN_GROUP, ObjectGeometry, add_object
+from .objects import ObjectGeometry, add_object
 from .teacher import TEACHER_BODIES, add_teacher
 from .textures import put_text_fit
 

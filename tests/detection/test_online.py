@@ -300,3 +300,25 @@ def test_extractor_without_boxes_argument_still_trains():
     img, boxes = draw("red", np.random.default_rng(8))
     top = best(det.predict(img), "red")
     assert top is not None and box_iou(top[1][None], torch.tensor(boxes["red"])[None])[0, 0] > 0.5
+
+
+class CachingExtractor:
+    """Test fixture: returns the same tensors for the same image, as a caching extractor would."""
+
+    def __init__(self, inner: PatchExtractor) -> None:
+        self.inner, self.feature_dim, self.normalizer = inner, inner.feature_dim, inner.normalizer
+        self.cache: dict[int, list] = {}
+
+    def extract(self, images, mode="test", boxes=None):
+        if boxes is not None:
+            return self.inner.extract(images, mode, boxes)
+        return [self.cache.setdefault(id(img), self.inner.extract([img], mode)[0]) for img in images]
+
+
+def test_predict_does_not_modify_the_extractors_tensors(extractor):
+    det = OnlineDetector(CachingExtractor(extractor), CONFIG)
+    det.train("red", frames("red", 6, seed=1))
+    img = draw("red", np.random.default_rng(4))[0]
+    first, second = det.predict(img), det.predict(img)
+    assert len(first) > 0 and first.labels == second.labels
+    torch.testing.assert_close(first.scores, second.scores)

@@ -98,6 +98,10 @@ def test_bad_scene_arguments(sim):
         sim.scene_table(7, "A")
     with pytest.raises(ValueError, match="distinct catalog names"):
         sim.scene_table(0, "A", objects=[])
+    with pytest.raises(KeyError, match="unknown object"):
+        sim.scene_table(0, "A", objects=["mug_0", "unicorn_1"])
+    with pytest.raises(ValueError, match="non-negative"):
+        sim.scene_table(0, "A", seed=-3)
 
 
 def test_frames_have_stamps_and_reset_restarts(sim):
@@ -120,3 +124,19 @@ def test_frames_have_stamps_and_reset_restarts(sim):
     assert frame.cameras["head"].depth.dtype == np.float32
     with pytest.raises(ValueError, match="unknown camera"):
         sim.render(("tail",))
+
+
+def test_set_rate_changes_the_frame_period(sim):
+    sim.scene_table(0, "A")
+    try:
+        sim.set_rate(10.0)
+        t0 = sim.data.time
+        sim.step()
+        assert sim.data.time - t0 == pytest.approx(0.1, abs=1e-9)
+        with pytest.raises(ValueError, match="rate_hz"):
+            sim.set_rate(0.0)
+    finally:
+        sim.set_rate(30.0)
+    t0 = sim.data.time
+    sim.step()
+    assert sim.data.time - t0 == pytest.approx(1 / 30, abs=1e-9)

@@ -1,0 +1,85 @@
+"""The sim module as a real process: frames stream to another process with matching seq/stamp,
+joint commands move the head within limits, RPC switches scenes."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from r1det.bus import GroundTruth, Image, Joints
+from tests.conftest import wait_until
+
+
+@pytest.fixture
+def sim(procs, node):
+    return procs.module("sim", "rate=0", node=node, timeout=120)
+
+
+def read_frame(ports, timeout=10):
+    """One message from each port, all of the same seq (latest-only ports: retry until aligned)."""
+    for _ in range(50):
+        msgs = [p.read(timeout=timeout) for p in ports]
+        assert all(m is not None for m in msgs)
+        if len({m.seq for m in msgs}) == 1:
+            return msgs
+    raise AssertionError("ports never delivered the same seq")
+
+
+def test_sim_streams_frames_with_matching_seq_and_stamp(sim, node):
+    rgb = node.in_port("/t/rgb:i", Image, strict=True, connect=["/r1sim/head/rgbImage:o"])
+    depth = node.in_port("/t/depth:i", Image, strict=True, connect=["/r1sim/head/depthImage:o"])
+    gt = node.in_port("/t/gt:i", GroundTruth, strict=True, connect=["/r1sim/gt:o"])
+    torso = node.in_port("/t/torso:i", Image, strict=True, connect=["/r1sim/torso/rgbImage:o"])
+    r, d, t = read_frame([rgb, depth, torso])
+    assert r.stamp == d.stamp == t.stamp
+    assert r.data.shape == (240, 320, 3) and d.data.shape == (240, 320) and d.encoding == "depth32f"
+    g = gt.read(timeout=10)
+    while g.seq < r.seq:
+        g = gt.read(timeout=10)
+    assert g.image_seq == g.seq
+    head_gt = g if g.camera == "head" else gt.read(timeout=10)
+    assert head_gt.camera == "head" and len(head_gt.labels) == 1  # the default scene: one hand-held object
+    # the held object is the closest thing: the median depth inside its box is nearer than the frame's
+    x1, y1, x2, y2 = head_gt.boxes[0].astype(int)
+    inside = d.data[y1:y2, x1:x2]
+    assert np.median(inside[inside > 0]) < np.median(d.data[d.data > 0])
+
+
+def test_joint_commands_are_clamped_and_move_the_head(sim, node):
+    cmd = node.out_port("/t/head:o", Joints)
+    joints = node.in_port("/t/joints:i", Joints, connect=["/r1sim/joints:o"])
+    from r1det.bus import connect
+
+    assert connect(node, "/t/head:o", "/r1sim/head/cmd:i")["ok"]
+    wait_until(cmd.has_readers, what="sim listens to the command port")
+    cmd.write(Joints(names=["neck_yaw", "neck_pitch"], positions=[5.0, 0.2]))  # yaw far beyond +80°
+
+    def settled():
+        j = joints.read(timeout=5).as_dict()
+        return j if abs(j["neck_yaw"] - np.deg2rad(80)) < 0.02 else None
+    j = wait_until(settled, 30, what="neck_yaw at its +80° limit")
+    assert j["neck_yaw"] <= np.deg2rad(80) + 1e-3
+
+
+def test_sim_rpc_scenes_and_errors(sim, node):
+    client = node.rpc_client("/sim/rpc", timeout=30)
+    reply = client.call("scene table 1 B")
+    assert reply.startswith("ok scene table")
+    gt = node.in_port("/t/gt:i", GroundTruth, connect=["/r1sim/gt:o"])
+    objects_line = client.call("objects").splitlines()
+    group1 = [line.split()[0] for line in objects_line[1:] if line.split()[2:] == ["test", "1"]]
+    assert len(group1) == 4 and set(reply.split()[3:]) == set(group1)
+
+    def table_gt():
+        g = gt.read(timeout=5)
+        return g if g.camera == "head" and set(g.labels) == set(group1) else None
+    wait_until(table_gt, 30, what="ground truth of the table scene")
+    assert client.call("scene table 7 A").startswith("fail group must be")
+    assert client.call("scene handheld nothing_9").startswith("fail unknown object")
+    assert client.call("scene fly").startswith("fail usage: scene")
+    assert client.call("rate -1").startswith("fail usage: rate")
+    assert client.call("pause") == "ok paused"
+    status = json.loads(client.call("status")[3:])
+    assert status["paused"] and status["scene"]["kind"] == "table"
+    assert client.call("resume") == "ok resumed" and client.call("reset") == "ok reset"
