@@ -9,8 +9,10 @@ and serves; this process subscribes and measures:
 * image latency p50: one-way, 640×480 RGB at 30 Hz;
 * RPC round trip p50: a short text request and reply.
 
-Raw zenoh gets the same payload sizes, the same congestion control (BLOCK for images), and its
-subscriber copies the payload out (``to_bytes``) as any user of the data must.
+Raw zenoh gets the same payloads and the same congestion control (BLOCK for images). Like the r1det
+port, the raw publisher turns each numpy frame into bytes (``tobytes``), and the raw subscriber hands
+samples to the application thread through Zenoh's own FIFO channel, where they become arrays
+(``to_bytes`` + ``np.frombuffer``): both sides deliver a usable image to the application thread.
 """
 from __future__ import annotations
 
@@ -58,7 +60,6 @@ def remote(bus: BusConfig) -> None:
     raw_q = s.declare_queryable(f"{RAW}/rpc", lambda q: q.reply(q.key_expr, b"ok " + q.payload.to_bytes()))
     node.rpc_server("/bench/rpc", lambda line: "ok " + line)
     frame = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
-    raw_frame = frame.tobytes()
     done = threading.Event()
 
     def control(query: zenoh.Query) -> None:
@@ -66,7 +67,7 @@ def remote(bus: BusConfig) -> None:
         n = int(arg or 0)
         if cmd == "raw_images":
             for _ in range(n):
-                raw_img.put(raw_frame)
+                raw_img.put(frame.tobytes())  # a raw user must turn each numpy frame into bytes
         elif cmd == "r1_images":
             for _ in range(n):
                 r1_img.write(Image.rgb(frame))
@@ -110,25 +111,31 @@ class _Bench:
         raise RuntimeError(f"remote did not answer {command!r}")
 
     def _raw_collect(self, key: str, n: int, command: str, stamp: bool) -> list[float]:
-        times: list[float] = []
-        lat: list[float] = []
-        got = threading.Event()
-
-        def on(sample: zenoh.Sample) -> None:
-            data = sample.payload.to_bytes()
-            now = time.time()
-            times.append(time.perf_counter())
-            if stamp:
-                lat.append(now - struct.unpack_from("d", data)[0])
-            if len(times) >= n:
-                got.set()
-
-        sub = self.s.declare_subscriber(key, on)
+        # The raw user's own hand-off: Zenoh's FIFO channel, drained by the application thread, which
+        # turns each payload into the array it needs (as the r1det port does).
+        sub = self.s.declare_subscriber(key, zenoh.handlers.FifoChannel(max(n, 16)))
         time.sleep(0.3)  # subscription reaches the router; the remote's publisher then matches
         threading.Thread(target=self.ctl, args=(f"{command} {n}",), daemon=True).start()
-        got.wait(timeout=120)
-        sub.undeclare()
-        return lat if stamp else times
+        out: list[float] = []
+        watchdog = threading.Timer(120, sub.undeclare)  # ends a blocked recv() if samples were lost
+        watchdog.start()
+        while len(out) < n:
+            try:
+                sample = sub.recv()
+            except Exception:
+                break
+            data = sample.payload.to_bytes()
+            if stamp:
+                out.append(time.time() - struct.unpack_from("d", data)[0])
+            else:
+                _ = np.frombuffer(data, np.uint8).reshape(H, W, 3)
+                out.append(time.perf_counter())
+        watchdog.cancel()
+        try:
+            sub.undeclare()
+        except Exception:  # already undeclared by the watchdog
+            pass
+        return out
 
     def _r1_collect(self, port: str, cls, n: int, command: str, stamp: bool) -> list[float]:
         inp = self.node.in_port(f"/bench/{command}:i", cls, strict=True, queue_size=max(n, 16), connect=[port])

@@ -7,8 +7,10 @@ construction, by :meth:`InPort.connect`, or from another process through the por
 a reader always gets the newest message) or FIFO with ``strict=True`` (nothing is dropped; the publisher
 uses ``CongestionControl.BLOCK``).
 
-Garbage, a wrong message type, wrong shapes or an oversized payload are dropped on arrival and counted
+Garbage, a wrong message type, wrong shapes or an oversized payload are dropped when read and counted
 in :attr:`InPort.stats`; one warning is logged per port per 10 s, and the process keeps running.
+(Payloads are decoded by the reader, not on Zenoh's thread: a latest-only port never spends time on
+the frames it skips.)
 """
 from __future__ import annotations
 
@@ -204,37 +206,46 @@ class InPort(_Port):
             log.warning("%s: dropped a bad message (%s); %d dropped so far", self.name, why, self.stats.dropped_bad)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on a Zenoh thread: validate, buffer, return; never block here.
+        # Runs on a Zenoh thread: only buffer the sample and wake the reader. Copying and decoding
+        # happen in read(), so a latest-only port pays nothing for the frames it never reads.
+        with self._cond:
+            if len(self._buf) == self._buf.maxlen:
+                self.stats.overwritten += 1
+            self._buf.append(sample)
+            self._cond.notify_all()
+
+    def _decode(self, sample: zenoh.Sample) -> Message | None:
         payload = sample.payload
         limit = self.node.config.max_payload
         if len(payload) > limit:
             self._reject(f"payload of {len(payload)} bytes exceeds the {limit}-byte limit")
-            return
+            return None
         try:
             msg = decode(payload.to_bytes(), self.msg_type, max_size=limit)
         except DecodeError as e:
             self._reject(str(e))
-            return
-        with self._cond:
-            if len(self._buf) == self._buf.maxlen:
-                self.stats.overwritten += 1
-            self._buf.append(msg)
-            self.stats.received += 1
-            self._cond.notify_all()
+            return None
+        self.stats.received += 1
+        return msg
 
     def read(self, timeout: float | None = None) -> Message | None:
-        """The next message (latest-only: the newest unread one), waiting up to ``timeout`` seconds
-        (``None``: forever, ``0``: do not wait). Returns None on timeout or when the port closes."""
+        """The next valid message (latest-only: the newest unread one), waiting up to ``timeout``
+        seconds (``None``: forever, ``0``: do not wait). Returns None on timeout or when the port
+        closes. Invalid payloads met on the way are dropped and counted."""
         deadline = None if timeout is None else time.monotonic() + timeout
-        with self._cond:
-            while not self._buf:
-                if self._closed:
-                    return None
-                remaining = None if deadline is None else deadline - time.monotonic()
-                if remaining is not None and remaining <= 0:
-                    return None
-                self._cond.wait(remaining if remaining is not None else 0.5)
-            return self._buf.popleft()
+        while True:
+            with self._cond:
+                while not self._buf:
+                    if self._closed:
+                        return None
+                    remaining = None if deadline is None else deadline - time.monotonic()
+                    if remaining is not None and remaining <= 0:
+                        return None
+                    self._cond.wait(remaining if remaining is not None else 0.5)
+                sample = self._buf.popleft()
+            msg = self._decode(sample)
+            if msg is not None:
+                return msg
 
     def pending(self) -> int:
         with self._cond:

@@ -1,7 +1,8 @@
 """What the on-line detector needs from the off-line stage (backbone + RPN + RoI feature head).
 
-The off-line extractor (``r1det/detection/extractor.py``) implements this protocol; the on-line
-detector (``online.py``) only talks to it through these members, so tests can inject a small one.
+The off-line extractor (class ``FeatureExtractor`` in ``r1det/detection/extractor.py``) implements
+this protocol; the on-line detector (``online.py``) only talks to it through these members, so tests
+can inject a small one.
 """
 
 from __future__ import annotations

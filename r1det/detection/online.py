@@ -106,8 +106,9 @@ class OnlineDetector:
     def train(self, label: str, frames_with_boxes: Sequence[tuple[np.ndarray, Any]]) -> ClassReport:
         """Learn a class from frames, each ``(image uint8 [H, W, 3], box [4] or boxes [G, 4])``.
 
-        An existing class is replaced: its model and all its data are forgotten first. Only this
-        class is (re)trained.
+        An existing class is replaced: once the new frames are extracted, its model and all its data
+        are forgotten (see ``forget``). Only this class is (re)trained; if training fails the class
+        is absent afterwards.
         """
         label = _check_label(label)
         if len(frames_with_boxes) == 0:
@@ -116,11 +117,14 @@ class OnlineDetector:
         boxes = [_parse_boxes(b, f"frame {i}") for i, (_, b) in enumerate(frames_with_boxes)]
         if sum(b.shape[0] for b in boxes) == 0:
             raise ValueError(f"train {label!r}: no boxes in any frame; at least one box is expected")
-        if label in self._classifiers or label in self.dataset.labels():
-            self.forget(label, missing_ok=True)
-        self.dataset.add(self._make_frames(images, boxes, [[label] * b.shape[0] for b in boxes], f"train:{label}"))
-        report = self._train_class(label, self.config.minibootstrap.n_batches)
-        return report
+        new_frames = self._make_frames(images, boxes, [[label] * b.shape[0] for b in boxes], f"train:{label}")
+        self.forget(label, missing_ok=True)  # extraction succeeded: now replace the old class
+        self.dataset.add(new_frames)
+        try:
+            return self._train_class(label, self.config.minibootstrap.n_batches)
+        except Exception:
+            self.forget(label, missing_ok=True)  # no half-trained class left behind
+            raise
 
     def refine(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]]) -> list[ClassReport]:
         """Append annotated frames ``(image, [(label, box [4]), ...])`` to the dataset and retrain
@@ -152,7 +156,9 @@ class OnlineDetector:
         return [self._train_class(name, self.config.minibootstrap.n_batches) for name in names]
 
     def forget(self, label: str, missing_ok: bool = False) -> None:
-        """Drop a class: its classifier, its refiner and its data."""
+        """Drop a class: its classifier, its refiner and its data (the frames ``train(label)`` added;
+        its boxes in refinement frames, which stay as negatives of the other classes). Other classes
+        are not retrained."""
         if label not in self._classifiers and label not in self.dataset.labels() and not missing_ok:
             raise ValueError(f"unknown class {label!r}; known classes: {self.classes}")
         self._classifiers.pop(label, None)

@@ -128,39 +128,44 @@ def evaluate_detections(
 
 
 def _class_ap(cls: Hashable, dets: list, gts: list, iou_threshold: float, n_pos: int) -> float:
-    """AP of one class: sort, match greedily, accumulate precision/recall."""
-    image_ids, scores, boxes = [], [], []
-    for i, (d_boxes, d_scores, d_labels) in enumerate(dets):
-        sel = [k for k, label in enumerate(d_labels) if label == cls]
-        image_ids += [i] * len(sel)
+    """AP of one class: best GT of each detection (vectorised per image), then the greedy
+    score-ordered matching of the devkit, then precision/recall."""
+    scores, best_iou, best_gt, image_of, difficult = [], [], [], [], []
+    for i, ((d_boxes, d_scores, d_labels), (g_boxes, g_labels, diff)) in enumerate(zip(dets, gts)):
+        sel = np.array([label == cls for label in d_labels], dtype=bool)
+        if not sel.any():
+            continue
+        g_sel = np.array([label == cls for label in g_labels], dtype=bool)
+        iou = box_iou_np(d_boxes[sel], g_boxes[g_sel])  # [k, g]
         scores.append(d_scores[sel])
-        boxes.append(d_boxes[sel])
-    if not image_ids:
+        image_of.append(np.full(int(sel.sum()), i))
+        if iou.shape[1]:
+            j = iou.argmax(axis=1)  # first maximum, as the devkit's max()
+            best_gt.append(j)
+            best_iou.append(iou[np.arange(len(j)), j])
+            difficult.append(diff[g_sel][j])
+        else:
+            best_gt.append(np.zeros(iou.shape[0], dtype=int))
+            best_iou.append(np.full(iou.shape[0], -1.0))
+            difficult.append(np.zeros(iou.shape[0], dtype=bool))
+    if not scores:
         return 0.0
     order = np.argsort(-np.concatenate(scores), kind="stable")
-    all_boxes = np.concatenate(boxes)[order]
-    image_ids = np.asarray(image_ids)[order]
-    per_image = {}
-    for i, (g_boxes, g_labels, diff) in enumerate(gts):
-        sel = np.array([label == cls for label in g_labels], dtype=bool)
-        per_image[i] = (g_boxes[sel], diff[sel], np.zeros(int(sel.sum()), dtype=bool))
+    best_iou_s, best_gt_s = np.concatenate(best_iou)[order], np.concatenate(best_gt)[order]
+    image_s, difficult_s = np.concatenate(image_of)[order], np.concatenate(difficult)[order]
     tp = np.zeros(len(order))
     fp = np.zeros(len(order))
-    for k, (img, box) in enumerate(zip(image_ids, all_boxes)):
-        g_boxes, diff, used = per_image[img]
-        if g_boxes.shape[0] == 0:
+    used: set[tuple[int, int]] = set()
+    for k in range(len(order)):
+        if best_iou_s[k] < iou_threshold:
             fp[k] = 1
-            continue
-        iou = box_iou_np(box[None], g_boxes)[0]
-        j = int(np.argmax(iou))
-        if iou[j] < iou_threshold:
-            fp[k] = 1
-        elif diff[j]:
+        elif difficult_s[k]:
             continue  # matched a difficult box: ignored
-        elif not used[j]:
-            tp[k], used[j] = 1, True
+        elif (key := (int(image_s[k]), int(best_gt_s[k]))) not in used:
+            tp[k] = 1
+            used.add(key)
         else:
-            fp[k] = 1
+            fp[k] = 1  # a second detection of an already matched GT
     tp, fp = np.cumsum(tp), np.cumsum(fp)
     recall = tp / n_pos
     precision = tp / np.maximum(tp + fp, np.finfo(np.float64).eps)

@@ -8,6 +8,8 @@ MODULES: dict[str, str] = {
     "camera": "r1det.modules.camera:CameraModule",
     "blobber": "r1det.modules.blobber:BlobberModule",
     "sim": "r1det.modules.sim:SimModule",
+    "gaze": "r1det.modules.gaze:GazeModule",
+    "manager": "r1det.modules.manager:ManagerModule",
 }
 
 

@@ -7,9 +7,11 @@ import numpy as np
 
 from .objects import ObjectGeometry
 
-#: Table area used for object centres (world x forward, y left; metres): visible from head and chest.
+#: Table area used for object centres (world x forward, y left; metres), visible from head and chest:
+#: |y| <= Y_HALF_NEAR + Y_SLOPE * (x - TABLE_X[0]), a trapezoid following the chest camera's view.
 TABLE_X = (0.45, 0.74)
-TABLE_Y = (-0.2, 0.2)
+Y_HALF_NEAR = 0.13
+Y_SLOPE = 0.45
 GAP_M = 0.02
 
 
@@ -17,8 +19,8 @@ def table_layout(geoms: Sequence[ObjectGeometry], rng: np.random.Generator, trie
     """Positions and headings for objects on the table.
 
     Footprints are circles of radius ``max(hx, hy)`` (the object may turn). Objects are placed from
-    the tallest down; the taller half draws its x from the far half of the table (so tall objects hide
-    less of the others), the rest anywhere; overlapping draws are rejected, and the required gap
+    the tallest down; the taller half draws its x from the far half of the table and the rest from the
+    near half (so tall objects hide less of the others); overlapping draws are rejected, and the required gap
     shrinks after a failed round so that a long object list still gets a layout.
 
     Args:
@@ -39,9 +41,11 @@ def table_layout(geoms: Sequence[ObjectGeometry], rng: np.random.Generator, trie
     for _round in range(40):
         done: list[int] = []
         for rank, i in enumerate(order):
-            x_lo = x_mid if rank < n // 2 else TABLE_X[0]
+            x_lo, x_hi = (x_mid, TABLE_X[1]) if rank < n // 2 else (TABLE_X[0], x_mid + 0.05)
             for _ in range(tries):
-                p = np.array([rng.uniform(x_lo, TABLE_X[1]), rng.uniform(*TABLE_Y)])
+                x = rng.uniform(x_lo, x_hi)
+                y_half = Y_HALF_NEAR + Y_SLOPE * (x - TABLE_X[0])
+                p = np.array([x, rng.uniform(-y_half, y_half)])
                 if all(np.linalg.norm(p - pts[j]) >= radius[i] + radius[j] + gap for j in done):
                     pts[i] = p
                     done.append(int(i))

@@ -291,7 +291,7 @@ class Simulator:
         r = np.zeros(9)
         mujoco.mju_quat2Mat(r, quat)
         half = np.abs(r.reshape(3, 3)) @ np.asarray(w.geometry[self._held].half_extents)
-        hand = pos + np.array([0.5 * half[0] + 0.8 * HAND_RADIUS_M, 0.0, -0.35 * half[2]])
+        hand = pos + np.array([0.5 * half[0] + HAND_RADIUS_M + 0.004, 0.0, -0.35 * half[2]])
         dx = pos[0] - self._motion.center[0]
         base = self._teacher_base + np.array([0.6 * dx, 0.0, 0.0])  # the teacher leans with the object
         tm = w.teacher_mocap

@@ -148,6 +148,12 @@ def make_texture(inst: ObjectInstance, width: int = 256, height: int = 128) -> n
                      (250, 250, 250))
     else:
         raise ValueError(f"unknown texture pattern {p!r} for {inst.name}")
+    if p in ("dots", "checker", "plain"):
+        # a small printed tag, so these patterns carry their word too
+        x0, y0, x1, y1 = int(width * 0.36), int(hm * 0.62), int(width * 0.64), int(hm * 0.86)
+        cv2.rectangle(area, (x0, y0), (x1, y1), _bgr255(inst.colors[2]), -1)
+        put_text_fit(area, inst.text, ((x0 + x1) // 2, (y0 + y1) // 2), int((x1 - x0) * 0.85),
+                     int((y1 - y0) * 0.6), _contrast(inst.colors[2]))
     img[hm:] = accent if p in ("plain", "checker", "dots") else second
     if p in ("badge", "title", "screen"):
         img[hm:] = main
