@@ -263,13 +263,16 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="r1det bench bus", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", help="write the results to this JSON file")
     p.add_argument("--images", type=int, default=2000, help="images for the throughput test")
+    p.add_argument("--small", type=int, default=1000, help="small messages for the latency test")
+    p.add_argument("--latency-images", type=int, default=120, help="images for the image latency test")
+    p.add_argument("--rpc", type=int, default=500, help="RPC calls")
     p.add_argument("--role", choices=["measure", "remote"], default="measure", help=argparse.SUPPRESS)
     p.add_argument("--connect", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.role == "remote":
         remote(BusConfig(connect=(args.connect,), namespace="bench"))
         return 0
-    res = run(images=args.images)
+    res = run(images=args.images, small=args.small, image_latency=args.latency_images, rpc=args.rpc)
     print(format_table(res))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
