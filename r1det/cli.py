@@ -262,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         argv = argv[1:]
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL announces its optional modules at INFO
     delegated = _delegate(argv)
     if delegated is not None:
         return delegated

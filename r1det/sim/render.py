@@ -8,6 +8,8 @@ scene (geoms of a camera view) is built once per camera and drawn by both passes
 """
 from __future__ import annotations
 
+import contextlib
+
 import mujoco
 import numpy as np
 
@@ -27,10 +29,10 @@ class CameraRenderer:
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
         self.model, self.width, self.height = model, width, height
         self._gl = mujoco.GLContext(width, height)
-        self._gl.make_current()
-        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._ctx)
-        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        with self._current():
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._ctx)
+            self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -39,6 +41,15 @@ class CameraRenderer:
         self._seg = np.empty((height, width, 3), np.uint8)
         self._zbuf = np.empty((height, width), np.float32)
         self.shadows = False
+
+    def _current(self) -> contextlib.AbstractContextManager:
+        """Make the GL context current for a block and release it afterwards, so the renderer can be
+        used from any thread (a context can be current in one thread only)."""
+        as_current = getattr(self._gl, "as_current", None)
+        if as_current is not None:
+            return as_current()
+        self._gl.make_current()
+        return contextlib.nullcontext()
 
     def render(self, data: mujoco.MjData, camera_id: int, option: mujoco.MjvOption,
                geom_label: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,7 +67,25 @@ class CameraRenderer:
         """
         if self._ctx is None:
             raise RuntimeError("render called after close()")
-        self._gl.make_current()
+        with self._current():
+            self._draw(data, camera_id, option)
+        scn = self._scene
+        # segid + 1 is encoded in the 24-bit colour; 0 is background
+        seg = self._seg.astype(np.int32)
+        segid = seg[..., 0] | (seg[..., 1] << 8) | (seg[..., 2] << 16)
+        lut = np.full(scn.ngeom + 1, -1, np.int32)
+        geom_type = mujoco.mjtObj.mjOBJ_GEOM
+        for g in scn.geoms[: scn.ngeom]:
+            if g.segid >= 0 and g.objtype == geom_type:
+                lut[g.segid + 1] = geom_label[g.objid]
+        label = lut[np.minimum(segid, scn.ngeom)]
+        depth = self._linear_depth(self._zbuf)
+        depth[segid == 0] = 0.0
+        # OpenGL rows start at the bottom
+        return self._rgb[::-1].copy(), depth[::-1].copy(), label[::-1].copy()
+
+    def _draw(self, data: mujoco.MjData, camera_id: int, option: mujoco.MjvOption) -> None:
+        """Both passes into the read-back buffers (the GL context must be current)."""
         self._cam.fixedcamid = camera_id
         scn = self._scene
         mujoco.mjv_updateScene(self.model, data, option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL.value, scn)
@@ -76,20 +105,6 @@ class CameraRenderer:
         scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
         scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
 
-        # segid + 1 is encoded in the 24-bit colour; 0 is background
-        seg = self._seg.astype(np.int32)
-        segid = seg[..., 0] | (seg[..., 1] << 8) | (seg[..., 2] << 16)
-        lut = np.full(scn.ngeom + 1, -1, np.int32)
-        geom_type = mujoco.mjtObj.mjOBJ_GEOM
-        for g in scn.geoms[: scn.ngeom]:
-            if g.segid >= 0 and g.objtype == geom_type:
-                lut[g.segid + 1] = geom_label[g.objid]
-        label = lut[np.minimum(segid, scn.ngeom)]
-        depth = self._linear_depth(self._zbuf)
-        depth[segid == 0] = 0.0
-        # OpenGL rows start at the bottom
-        return self._rgb[::-1].copy(), depth[::-1].copy(), label[::-1].copy()
-
     def _linear_depth(self, z: np.ndarray) -> np.ndarray:
         """Reverse-Z depth buffer (mjDEPTH_ZEROFAR) -> metres, the inverse of the perspective projection
         MuJoCo uses (same formula as ``mujoco.Renderer``)."""
@@ -105,8 +120,8 @@ class CameraRenderer:
     def close(self) -> None:
         """Free the GL resources (idempotent)."""
         if self._ctx is not None:
-            self._gl.make_current()
-            self._ctx.free()
+            with self._current():
+                self._ctx.free()
             self._ctx = None
             self._gl.free()
 

@@ -32,6 +32,21 @@ def test_held_object_is_closest_to_head_camera(sim, k, name):
             sim.step()
 
 
+@pytest.mark.parametrize("motion", MOTIONS)
+def test_thin_held_objects_stay_in_front_of_the_hand(sim, motion):
+    """Badges and phones are a few mm thick: the hand behind them must never poke out in front."""
+    names = [i.name for i in sim.catalog.instances]
+    for name, stride in (("badge_11", 5), ("phone_2", 15)):
+        sim.scene_handheld(name, motion, seed=1)
+        for _ in range(120 // stride):
+            for _ in range(stride):
+                sim.step()
+            depth = sim.render(("head",)).cameras["head"].depth
+            d = np.where(depth > 0, depth, np.inf)
+            iy, ix = np.unravel_index(np.argmin(d), d.shape)
+            assert sim.render_labels("head")[iy, ix] == names.index(name), (name, motion)
+
+
 def test_teacher_distance(sim):
     for seed in range(4):
         sim.scene_handheld("mug_0", "scale", seed=seed)
@@ -140,3 +155,15 @@ def test_set_rate_changes_the_frame_period(sim):
     t0 = sim.data.time
     sim.step()
     assert sim.data.time - t0 == pytest.approx(1 / 30, abs=1e-9)
+
+
+def test_render_from_another_thread(sim):
+    from concurrent.futures import ThreadPoolExecutor
+
+    sim.scene_table(3, "A")
+    here = sim.render(("head",)).cameras["head"]
+    with ThreadPoolExecutor(1) as pool:
+        there = pool.submit(lambda: sim.render(("head",)).cameras["head"]).result()
+    assert np.array_equal(here.rgb, there.rgb)
+    assert [b.box for b in here.gt] == [b.box for b in there.gt]
+    assert sim.render(("head",)).cameras["head"].gt == here.gt  # and back on this thread
