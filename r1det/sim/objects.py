@@ -96,8 +96,7 @@ class _Builder:
             g = self._geom(type=gtype, size=size, rgba=list(rgba))
             g.fromto = list(fromto)
         else:
-            g = self._geom(type=gtype, size=size, rgba=list(rgba), pos=list(pos), quat=list(quat))
-        return None
+            self._geom(type=gtype, size=size, rgba=list(rgba), pos=list(pos), quat=list(quat))
 
 
 # ---------------------------------------------------------------------------- categories
@@ -192,14 +191,12 @@ def _flower(b: _Builder, i: ObjectInstance) -> tuple[float, float, float]:
     for k in range(n):
         a = 2 * np.pi * k / n
         d = np.cos(a) * e1 + np.sin(a) * e2
-        pos = top + d * ps * 0.9
         # ellipsoid: long axis along d, flat along normal
         x_ax, z_ax = d, normal
         y_ax = np.cross(z_ax, x_ax)
         q = np.zeros(4)
         mujoco.mju_mat2Quat(q, np.stack([x_ax, y_ax, z_ax], 1).ravel())
         b.prim("ellipsoid", (ps, ps * 0.45, ps * 0.12), petal_rgba, pos=top + d * ps * 0.9, quat=q.tolist())
-        del pos
     b.prim("sphere", (ps * 0.45,), _rgba(i.colors[2]), pos=top)
     return max(pr, ps * 1.9), max(pr, ps * 1.9), total / 2
 

@@ -14,6 +14,19 @@ import mujoco
 import numpy as np
 
 
+def _gl_context_class() -> type:
+    """The GLContext class of the configured backend (see ``r1det.sim.GL_BACKEND``)."""
+    from . import GL_BACKEND  # noqa: PLC0415  (set by the package before mujoco is used)
+
+    if GL_BACKEND == "egl":
+        from mujoco.egl import GLContext  # noqa: PLC0415
+    elif GL_BACKEND == "osmesa":
+        from mujoco.osmesa import GLContext  # noqa: PLC0415
+    else:
+        GLContext = mujoco.GLContext  # noqa: N806
+    return GLContext
+
+
 class CameraRenderer:
     """Offscreen renderer for one image size.
 
@@ -28,7 +41,7 @@ class CameraRenderer:
             raise ValueError(f"{width}x{height} exceeds the offscreen buffer "
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
         self.model, self.width, self.height = model, width, height
-        self._gl = mujoco.GLContext(width, height)
+        self._gl = _gl_context_class()(width, height)
         with self._current():
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._ctx)

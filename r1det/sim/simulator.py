@@ -51,6 +51,7 @@ class SceneInfo:
         group: test group of a table scene (None for hand-held or an explicit object list).
         arrangement: "A"/"B" for table scenes, "" otherwise.
         seed: the scene seed.
+        home: joint targets the scene started with (joints not named start at 0).
     """
 
     kind: str
@@ -180,7 +181,7 @@ class Simulator:
     def scene_handheld(self, name: str, motion: str = "mixed", seed: int = 0) -> SceneInfo:
         """The teacher stands in front of the robot holding ``name`` and moves it by ``motion``.
 
-        The teacher stands 0.8-1.0 m away; the object is held about 0.33 m in front of the teacher's
+        The teacher stands 0.85-1.0 m away; the object is held about 0.33 m in front of the teacher's
         chest (0.5-0.7 m from the robot, 0.4-0.8 m during ``scale``) near eye height, and is the closest
         thing to the head camera. The head starts looking at the object's nominal position.
 
@@ -237,7 +238,7 @@ class Simulator:
         self._set_room("table")
         self._show_only(names)
         self._motion, self._held = None, None
-        m, w = self.model, self._world
+        w = self._world
         for body in w.teacher_mocap.values():
             self.data.mocap_pos[body] = _PARK
         layout = table_layout([w.geometry[n] for n in names], rng)
@@ -249,7 +250,6 @@ class Simulator:
             q = np.zeros(4)
             mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(base))
             self.data.mocap_quat[mid] = q
-        del m
         home = {"neck_pitch": TABLE_NECK_PITCH}
         self.scene = SceneInfo(kind="table", objects=names, group=None if objects is not None else int(group),
                                arrangement=arrangement, seed=seed, home=home)
