@@ -1,0 +1,137 @@
+"""``r1det module manager``: the state machine that orchestrates the application (the paper's rFSM).
+
+In: ``/manager/cmd:i`` (Bottle sentences, spoken or typed; FIFO so none is lost), ``/manager/dets:i``
+(Detections from ``/detection/dets:o``, for "what is this" / "where is the X"). Out:
+``/manager/speak:o`` (Bottle with one string: everything the robot says, replies and announcements).
+RPC: ``help``, ``status`` (state, the object being learned, warnings) and every sentence of the grammar
+(``fsm/grammar.toml``): the whole RPC line is the sentence, the reply is ``ok <what the robot says>`` or
+``fail <why>``. The manager commands the detector, gaze and explorer over RPC (``detector_rpc``,
+``gaze_rpc``, ``explorer_rpc``); a module that is not running gives a ``fail`` at once, never a hang.
+Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/manager.toml``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from r1det.bus import Bottle, Detections, RpcError
+from r1det.config import build_config
+from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply, ServiceError
+from r1det.manager.grammar import Grammar
+from r1det.manager.machine import MachineSpec
+from r1det.module import Module, ModuleConfig
+
+_BUILTINS = ("help", "status", "quit")
+
+
+@dataclass(frozen=True)
+class ManagerModuleConfig(ModuleConfig):
+    name: str = "manager"
+    period: float = 0.1
+    cmd: str = "/manager/cmd:i"
+    dets: str = "/manager/dets:i"
+    speak: str = "/manager/speak:o"
+    detector_rpc: str = "/detection/rpc"
+    gaze_rpc: str = "/gaze/rpc"
+    explorer_rpc: str = "/exploration/rpc"
+    rpc_timeout: float = 5.0        # seconds to wait for a command's reply
+    poll_timeout: float = 2.0       # seconds to wait for the detector's status while training
+    grammar: str = ""               # grammar file ("": the shipped fsm/grammar.toml)
+    machine: str = ""               # state-machine file ("": the shipped fsm/manager.toml)
+    width: int = DialogueConfig.width
+    height: int = DialogueConfig.height
+    centre_radius: float = DialogueConfig.centre_radius
+    max_age: float = DialogueConfig.max_age
+    poll_period: float = DialogueConfig.poll_period
+    max_poll_failures: int = DialogueConfig.max_poll_failures
+    train_timeout: float = DialogueConfig.train_timeout
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.rpc_timeout <= 0 or self.poll_timeout <= 0:
+            raise ValueError("rpc_timeout and poll_timeout must be positive seconds")
+
+
+class BusServices:
+    """:class:`r1det.manager.dialogue.Services` over RPC clients; RpcError becomes ServiceError."""
+
+    def __init__(self, node, cfg: ManagerModuleConfig) -> None:
+        self.cfg = cfg
+        self.clients = {"detector": node.rpc_client(cfg.detector_rpc, cfg.rpc_timeout),
+                        "gaze": node.rpc_client(cfg.gaze_rpc, cfg.rpc_timeout),
+                        "explorer": node.rpc_client(cfg.explorer_rpc, cfg.rpc_timeout)}
+
+    def _call(self, service: str, command: str, timeout: float | None = None) -> str:
+        try:
+            return self.clients[service].call(command, timeout)
+        except RpcError as e:
+            raise ServiceError(str(e)) from None
+
+    def detector(self, command: str) -> str:
+        return self._call("detector", command, self.cfg.poll_timeout if command == "status" else None)
+
+    def gaze(self, command: str) -> str:
+        return self._call("gaze", command)
+
+    def explorer(self, command: str) -> str:
+        return self._call("explorer", command)
+
+
+class ManagerModule(Module):
+    kind = "manager"
+    Config = ManagerModuleConfig
+    COMMANDS: dict[str, str] = {}  # the grammar's sentences, added per instance in all_commands()
+
+    def configure(self) -> None:
+        cfg = self.config
+        dcfg = build_config(DialogueConfig, {f.name: getattr(cfg, f.name) for f in dataclasses.fields(DialogueConfig)})
+        self.grammar = Grammar.load(cfg.grammar or None)
+        self.cmd_in = self.node.in_port(cfg.cmd, Bottle, strict=True)
+        self.dets_in = self.node.in_port(cfg.dets, Detections)
+        self.speak_out = self.node.out_port(cfg.speak, Bottle, strict=True)
+        self.latest: Detections | None = None
+        self.sentences = 0
+        self.dialogue = Dialogue(BusServices(self.node, cfg), self.latest_detections, dcfg, self.grammar,
+                                 MachineSpec.load(cfg.machine or None))
+
+    def latest_detections(self) -> Detections | None:
+        msg = self.dets_in.read(timeout=0)
+        if msg is not None:
+            self.latest = msg
+        return self.latest
+
+    def all_commands(self) -> dict[str, str]:
+        base = {k: v for k, v in super().all_commands().items() if k in _BUILTINS}
+        return {**base, **{r.form: f"sentence (event {r.event})" for r in self.grammar.rules}}
+
+    def handle_line(self, line: str) -> str:
+        """Built-ins as usual; any other line is a sentence (no Bottle parsing: "what's this?" is fine)."""
+        words = line.split()
+        if len(words) == 1 and words[0] in _BUILTINS:
+            return super().handle_line(line)
+        if not words:
+            return "fail empty sentence; try help"
+        return self.tell(line)
+
+    def tell(self, sentence: str) -> str:
+        self.sentences += 1
+        reply: Reply = self.dialogue.handle(sentence)
+        self.publish_spoken()
+        return reply.line
+
+    def publish_spoken(self) -> None:
+        for text in self.dialogue.take_spoken():
+            self.speak_out.write(Bottle(values=[text]))
+
+    def update(self) -> None:
+        while (msg := self.cmd_in.read(timeout=0)) is not None:
+            sentence = " ".join(str(v) for v in msg.values)
+            if sentence.strip():
+                self.tell(sentence)
+        self.dialogue.poll()
+        self.publish_spoken()
+
+    def status(self) -> dict[str, Any]:
+        return {**self.dialogue.status(), "sentences": self.sentences,
+                "services": {k: c.name for k, c in self.dialogue.services.clients.items()}}

@@ -1,0 +1,50 @@
+"""A recording stand-in for the modules the manager commands (library tests only; the module test
+uses real processes)."""
+from __future__ import annotations
+
+import json
+
+from r1det.manager.dialogue import ServiceError
+
+
+class RecordingServices:
+    """Answers ``ok`` to every command and records it; ``absent`` services raise ServiceError,
+    ``refuse`` maps a command to the ``fail`` reply it gets; ``detector_status`` is the status JSON."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, str]] = []
+        self.absent: set[str] = set()
+        self.refuse: dict[str, str] = {}
+        self.detector_status = {"state": "inference", "last_trained": ""}
+
+    def _answer(self, service: str, command: str) -> str:
+        self.calls.append((service, command))
+        if service in self.absent:
+            raise ServiceError(f"no RPC port for the {service}")
+        if command in self.refuse:
+            return f"fail {self.refuse[command]}"
+        if service == "detector" and command == "status":
+            return "ok " + json.dumps(self.detector_status)
+        return "ok"
+
+    def detector(self, command: str) -> str:
+        return self._answer("detector", command)
+
+    def gaze(self, command: str) -> str:
+        return self._answer("gaze", command)
+
+    def explorer(self, command: str) -> str:
+        return self._answer("explorer", command)
+
+    def sent(self, service: str) -> list[str]:
+        return [c for s, c in self.calls if s == service and c != "status"]
+
+
+class Clock:
+    """A settable wall clock (seconds)."""
+
+    def __init__(self, t: float = 1000.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t

@@ -1,0 +1,118 @@
+"""The state machine as a table: each trigger from each state lands where the table says, with the
+reply kind (ok / fail) the table says; and bad machine files are rejected."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from r1det.bus import Detections
+from r1det.manager.dialogue import Dialogue
+from r1det.manager.machine import MachineSpec, build_machine
+from tests.manager.fakes import Clock, RecordingServices
+
+I, S, W = "inference", "supervised_train", "weakly_supervised_train"
+EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",
+          "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
+          "detector_lost"]
+# state -> event -> (state after, ok)
+TABLE = {
+    I: {"train": (S, True), "forget": (I, True), "forget_all": (I, True), "explore": (W, True),
+        "stop_refinement": (I, False), "what_is_this": (I, True), "where_is": (I, True), "look_at": (I, True),
+        "look_around": (I, True), "go_home": (I, True), "goodbye": (I, True), "training_finished": (I, False),
+        "refinement_finished": (I, False), "detector_lost": (I, False)},
+    S: {**{e: (S, False) for e in EVENTS}, "training_finished": (I, True), "detector_lost": (I, False)},
+    W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (I, True), "refinement_finished": (I, True),
+        "detector_lost": (I, False)},
+}
+
+
+def make_dialogue():
+    clock = Clock()
+    dets = Detections(stamp=clock.t, boxes=np.array([[140, 100, 180, 140]], np.float32), scores=[0.9],
+                      labels=["mug"], classes=["mug"])
+    return Dialogue(RecordingServices(), lambda: dets, clock=clock)
+
+
+@pytest.mark.parametrize("state", [I, S, W])
+@pytest.mark.parametrize("event", EVENTS)
+def test_transition_table(state, event):
+    d = make_dialogue()
+    d.machine.set_state(state)
+    d.training = "mug" if state == S else None
+    reply = d.fire(event, label="mug", last_trained="mug")
+    assert (d.state, reply.ok) == TABLE[state][event], reply.text
+    assert reply.text and d.take_spoken() == [reply.text]
+
+
+def test_table_covers_every_trigger_of_the_file():
+    assert set(EVENTS) == set(MachineSpec.load().triggers)
+    assert MachineSpec.load().initial == I == make_dialogue().state
+
+
+def test_refusals_say_why():
+    d = make_dialogue()
+    assert d.fire("stop_refinement").text == "I am not refining now"
+    d.fire("train", label="red_mug")
+    assert d.fire("what_is_this").text == "I am learning the red mug now; wait until I know it"
+    d.machine.set_state(W)
+    assert d.fire("train", label="cup").text == "I am exploring the table now; say stop refinement first"
+
+
+def test_machine_is_queued_and_has_only_the_files_triggers():
+    d = make_dialogue()
+    assert d.machine.has_queue
+    assert not hasattr(d, "to_supervised_train")  # no automatic transitions
+
+
+def base_spec() -> dict:
+    return {"initial": "a", "states": {"a": {}, "b": {}},
+            "transitions": [{"trigger": "go", "source": "a", "dest": "b"}]}
+
+
+@pytest.mark.parametrize("change,match", [
+    (lambda s: s.update(initial="z"), "initial state"),
+    (lambda s: s.update(states={}), r"\[states"),
+    (lambda s: s.update(transitions=[]), "no"),
+    (lambda s: s["transitions"][0].update(dest="z"), "unknown dest"),
+    (lambda s: s["transitions"][0].update(source="z"), "unknown source"),
+    (lambda s: s["transitions"][0].update(internal=True), "either dest or internal"),
+    (lambda s: s["transitions"][0].update(colour="red"), "unknown keys"),
+    (lambda s: s["transitions"][0].update(before=3), "a name or a list"),
+])
+def test_bad_machine_files_are_rejected(change, match):
+    spec = base_spec()
+    change(spec)
+    with pytest.raises(ValueError, match=match):
+        MachineSpec.from_dict(spec)
+
+
+def test_build_machine_checks_the_model():
+    spec = MachineSpec.from_dict({**base_spec(), "transitions": [
+        {"trigger": "go", "source": "*", "dest": "b", "before": "jump"}]})
+
+    class NoJump:
+        pass
+
+    with pytest.raises(ValueError, match=r"lacks the callbacks \['jump'\]"):
+        build_machine(NoJump(), spec)
+
+    class Clash:
+        def jump(self):
+            pass
+
+        def go(self):
+            pass
+
+    with pytest.raises(ValueError, match="clash"):
+        build_machine(Clash(), spec)
+
+    class Ok:
+        jumped = 0
+
+        def jump(self):
+            self.jumped += 1
+
+    m = Ok()
+    build_machine(m, spec)
+    m.go()
+    assert m.state == "b" and m.jumped == 1
