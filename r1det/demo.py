@@ -1,7 +1,7 @@
 """``r1det demo``: the main demo, headless.
 
-Starts ``ports/demo.toml`` (a local router if none runs, the simulator, the blob extractor) as separate
-processes, then for each object of one test group: the teacher shows it in hand, and the robot
+Starts ``ports/demo.toml`` (a local router if none runs, the simulator, the blob extractor, the gaze
+controller) as separate processes, then for each object of one test group: the teacher shows it in hand, and the robot
 extracts its bounding box from depth alone; the demo compares every extracted box with the
 simulator's ground truth (paired by frame ``seq``) and prints what happens. ``--keep`` leaves the
 application running afterwards (Ctrl-C stops it), so you can type ``r1det rpc /sim/rpc`` and watch
@@ -61,8 +61,9 @@ def run(group: int, seconds: float, keep: bool, manifest: str) -> int:
         sim = node.rpc_client("/sim/rpc", timeout=30)
         objects = [line.split()[0] for line in sim.call("objects").splitlines()[1:]
                    if line.split()[2:] == ["test", str(group)]]
-        print(f"\nDemo: the teacher shows the {len(objects)} objects of test group {group}; the robot segments "
-              "the closest depth blob as automatic ground truth.\n")
+        print(f"\nDemo: the teacher shows the {len(objects)} objects of test group {group}; the robot tracks the "
+              "closest depth blob with its gaze and takes its box as automatic ground truth.\n")
+        print("gaze:", node.rpc_client("/gaze/rpc").call("track-blob"))
         all_ious = []
         for obj in objects:
             print(f'Teacher: "have a look at this {obj.split("_")[0]}" (shows {obj}, mixed motion)')
