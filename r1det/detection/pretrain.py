@@ -47,8 +47,9 @@ class PretrainConfig:
     frames: training frames (half hand-held, half table-top for "sim"); eval_frames: test-object frames per
         scene kind for the recall; stats_frames: frames whose RoI features give the normalisation statistics.
     lr: AdamW learning rate with ``warmup_iters`` linear warm-up then cosine decay to 5 %.
-    train_minutes: wall-clock cap on training; when reached, training stops after the current batch and
-        the metrics say so (0 = no cap).
+    train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
+        of the batch fraction and the time fraction, so the learning rate is annealed by the time the cap
+        stops training (the metrics record how many batches ran); without one it is purely per batch.
     """
 
     seed: int = 0
@@ -56,7 +57,7 @@ class PretrainConfig:
     frames: int = 3000
     eval_frames: int = 300
     stats_frames: int = 150
-    epochs: int = 6
+    epochs: int = 3
     batch_size: int = 4
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -135,15 +136,15 @@ def test_frames(config: PretrainConfig, names: list[str], kind: str) -> Iterator
         sim.close()
 
 
-def cached(path: Path | None, make, desc: str) -> TrunkCache:
-    """Load the TrunkCache at ``path`` if it exists, else build it with ``make()`` and save it there."""
+def cached(path: Path | None, make, desc: str) -> tuple[TrunkCache, bool]:
+    """(the TrunkCache at ``path`` if it exists, else ``make()`` saved there; whether it was loaded)."""
     if path is not None and path.is_file():
         print(f"{desc}: using cache {path}", file=sys.stderr)
-        return TrunkCache.load(path)
+        return TrunkCache.load(path), True
     cache = make()
     if path is not None:
         cache.save(path)
-    return cache
+    return cache, False
 
 
 # ------------------------------------------------------------------------------------------- training
@@ -160,10 +161,11 @@ def make_targets(cache: TrunkCache, indices: list[int], class_index: dict[str, i
     return targets
 
 
-def _lr_factor(it: int, total: int, warmup: int) -> float:
+def _lr_factor(it: int, total: int, warmup: int, time_fraction: float = 0.0) -> float:
+    """Linear warm-up over ``warmup`` batches, then cosine from 1 to 0.05 over the rest."""
     if it < warmup:
         return (it + 1) / warmup
-    progress = (it - warmup) / max(1, total - warmup)
+    progress = max((it - warmup) / max(1, total - warmup), time_fraction)
     return 0.05 + 0.95 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
@@ -175,19 +177,23 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     per_epoch = math.ceil(len(cache) / config.batch_size)
     total = per_epoch * config.epochs
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: _lr_factor(it, total, config.warmup_iters))
     gen = torch.Generator().manual_seed(config.seed)
     history: list[dict[str, float]] = []
     stage.train()
     bar = tqdm(total=total, desc="training RPN + RoI head", unit="batch")
-    deadline = time.monotonic() + config.train_minutes * 60.0 if config.train_minutes else math.inf
+    start = time.monotonic()
+    budget = config.train_minutes * 60.0 if config.train_minutes else math.inf
+    it = 0
     for epoch in range(config.epochs):
         sums = {k: 0.0 for k in LOSS_KEYS}
         order = torch.randperm(len(cache), generator=gen).tolist()
         done = 0
         for b in range(per_epoch):
-            if time.monotonic() > deadline:
+            elapsed = time.monotonic() - start
+            if elapsed > budget:
                 break
+            for group in opt.param_groups:
+                group["lr"] = config.lr * _lr_factor(it, total, config.warmup_iters, elapsed / budget)
             idx = order[b * config.batch_size:(b + 1) * config.batch_size]
             trunk, sizes = cache.batch(idx)
             losses = stage(trunk, sizes, make_targets(cache, idx, class_index))
@@ -198,7 +204,7 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 10.0)
             opt.step()
-            sched.step()
+            it += 1
             for k in LOSS_KEYS:
                 sums[k] += float(losses[k].detach())
             done += 1
@@ -266,7 +272,8 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         "- trunk levels s8 (40 ch), s16 (112 ch), s32 (320 ch) -> torchvision FeaturePyramidNetwork "
         f"({metrics['architecture']['neck_channels']} ch)",
         f"- RPN: anchors {metrics['architecture']['anchor_sizes']} px per level, ratios "
-        f"{metrics['architecture']['aspect_ratios']}; pre-NMS 6000 (per level) -> NMS 0.7 -> 500 (train) / 300 (test)",
+        f"{metrics['architecture']['aspect_ratios']}; pre-NMS {metrics['architecture']['pre_nms_top_n']} per level -> "
+        f"NMS {metrics['architecture']['nms_thresh']} -> 500 (train) / 300 (test)",
         f"- MultiScaleRoIAlign 7x7 -> TwoMLPHead -> {metrics['architecture']['feature_dim']}-d features (fc7)",
         "",
         "## Training data (pre-training instances only; the 21 test instances are never shown)",
@@ -274,8 +281,10 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"- {d['train_frames']} frames ({d['train_sources']}), {d['train_instances']} instances, {d['train_scenes']} scenes",
         f"- ground-truth boxes: {d['train_boxes']}",
         f"- {c['epochs']} epochs, batch {c['batch_size']}, AdamW lr {c['lr']}, weight decay {c['weight_decay']}",
-        f"- wall time: data + cache {metrics['timing_s']['data']:.0f} s, training {metrics['timing_s']['train']:.0f} s "
-        f"on {metrics['machine']}",
+        f"- wall time: data + cache {metrics['timing_s']['data']:.0f} s"
+        + (" (loaded from --cache-dir; rendering + caching 3000 frames took about 600 s)"
+           if metrics['timing_s'].get('data_from_cache_dir') else "")
+        + f", training {metrics['timing_s']['train']:.0f} s on {metrics['machine']} (shared with other jobs)",
         "",
         "## Losses per epoch",
         "| epoch | batches | objectness | rpn box | classifier | box reg |",
@@ -318,6 +327,92 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What one invocation works with: its configuration, the instance split, the frozen trunk, caches."""
+
+    config: PretrainConfig
+    stage_config: OfflineStageConfig
+    backbone: EfficientNetLite0Backbone
+    pre_names: list[str]
+    test_names: list[str]
+    description: dict[str, Any]
+    cache_dir: Path | None
+
+    def cache_path(self, what: str) -> Path | None:
+        return self.cache_dir / f"trunk_{what}_{self.config.data_key(what)}.pt" if self.cache_dir else None
+
+    def train_cache(self) -> tuple[TrunkCache, bool]:
+        make = lambda: build_cache(training_frames(self.config, self.pre_names), self.backbone,  # noqa: E731
+                                   self.stage_config.size_divisible, total=self.config.frames, desc="training frames")
+        return cached(self.cache_path("train"), make, "train")
+
+    def test_cache(self, kind: str) -> TrunkCache:
+        make = lambda: build_cache(test_frames(self.config, self.test_names, kind), self.backbone,  # noqa: E731
+                                   self.stage_config.size_divisible, total=self.config.eval_frames,
+                                   desc=f"test frames ({kind})")
+        return cached(self.cache_path(f"test_{kind}"), make, f"test {kind}")[0]
+
+    def recall_table(self, stage: OfflineStage) -> dict[str, dict[str, Any]]:
+        """Recall per test scene kind, with the test boxes' size summary."""
+        out = {}
+        for kind in ("handheld", "table"):
+            cache = self.test_cache(kind)
+            r = cache_recall(stage, cache, self.config.recall_iou, self.config.recall_top_n, f"recall ({kind})")
+            out[kind] = {"frames": len(cache), "hits": r.hits, "total": r.total, "recall": r.recall,
+                         "boxes": box_size_summary(cache)}
+        return out
+
+
+def _evaluate_only(run: _Run, weights: Path, out: Path) -> int:
+    recall = run.recall_table(load_stage(weights).stage)
+    _print_recall(recall)
+    atomic_write_bytes(out / "offline_stage_recall.json", json.dumps(recall, indent=2).encode())
+    return 0
+
+
+def _train_and_ship(run: _Run, out: Path, command: str) -> int:
+    config = run.config
+    t0 = time.time()
+    train_cache, reused = run.train_cache()
+    t_data = time.time() - t0
+    classes = sorted({n for labels in train_cache.labels for n in labels})
+    stage = OfflineStage(classes, run.stage_config)
+    t1 = time.time()
+    history = train_stage(stage, train_cache, config)
+    t_train = time.time() - t1
+    round_to_storage(stage)  # measure exactly what is shipped
+    placeholder = PretrainNormalizer.from_stats(torch.zeros(stage.feature_dim), 1.0)
+    extractor = FeatureExtractor(stage, placeholder, run.backbone, ExtractorConfig())
+    normalizer = feature_statistics(extractor, train_cache, config.stats_frames, config.seed)
+    recall = run.recall_table(stage)
+    _print_recall(recall)
+    rpn = run.stage_config.rpn
+    metrics = {
+        "command": command,
+        "config": dataclasses.asdict(config),
+        "architecture": {"neck_channels": run.stage_config.neck.out_channels,
+                         "anchor_sizes": [list(a) for a in rpn.anchor_sizes], "aspect_ratios": list(rpn.aspect_ratios),
+                         "feature_dim": stage.feature_dim, "pre_nms_top_n": rpn.pre_nms_top_n,
+                         "nms_thresh": rpn.nms_thresh},
+        "data": {"description": run.description, "train_frames": len(train_cache),
+                 "train_sources": {s: train_cache.sources.count(s) for s in sorted(set(train_cache.sources))},
+                 "train_instances": len(classes), "train_scenes": train_cache.num_scenes,
+                 "train_boxes": box_size_summary(train_cache), "test_instances": len(run.test_names)},
+        "losses": history,
+        "recall": {k: {kk: vv for kk, vv in v.items() if kk != "boxes"} for k, v in recall.items()},
+        "test_boxes": {k: v["boxes"] for k, v in recall.items()},
+        "normalizer": {"mean_norm": normalizer.mean_norm, "stats_frames": config.stats_frames},
+        "timing_s": {"data": t_data, "train": t_train, "data_from_cache_dir": reused},
+        "machine": f"{platform.machine()} CPU, {torch.get_num_threads()} torch threads",
+    }
+    save_stage(out / WEIGHTS_FILENAME, stage, normalizer, {k: metrics[k] for k in ("config", "recall", "losses")})
+    atomic_write_bytes(out / METRICS_FILENAME, json.dumps(metrics, indent=2).encode())
+    write_model_card(out / CARD_FILENAME, metrics)
+    print(f"wrote {out / WEIGHTS_FILENAME}, {out / METRICS_FILENAME}, {out / CARD_FILENAME}", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -326,72 +421,12 @@ def main(argv: list[str] | None = None) -> int:
                             train_minutes=args.train_minutes)
     torch.manual_seed(config.seed)
     pre_names, test_names, description = _split_names(config)
-    cache_path = (lambda what: args.cache_dir / f"trunk_{what}_{config.data_key(what)}.pt") if args.cache_dir else (lambda what: None)
-    backbone = EfficientNetLite0Backbone()
-    stage_config = OfflineStageConfig()
-
-    def eval_caches() -> dict[str, TrunkCache]:
-        return {kind: cached(cache_path(f"test_{kind}"),
-                             lambda: build_cache(test_frames(config, test_names, kind), backbone,
-                                                 stage_config.size_divisible, total=config.eval_frames,
-                                                 desc=f"test frames ({kind})"), f"test {kind}")
-                for kind in ("handheld", "table")}
-
-    def recall_table(stage: OfflineStage, caches: dict[str, TrunkCache]) -> dict[str, dict[str, Any]]:
-        out = {}
-        for kind, cache in caches.items():
-            r = cache_recall(stage, cache, config.recall_iou, config.recall_top_n, f"recall ({kind})")
-            out[kind] = {"frames": len(cache), "hits": r.hits, "total": r.total, "recall": r.recall,
-                         "boxes": box_size_summary(cache)}
-        return out
-
+    run = _Run(config, OfflineStageConfig(), EfficientNetLite0Backbone(), pre_names, test_names, description,
+               args.cache_dir)
     if args.eval_only:
-        weights = args.weights or (args.out / WEIGHTS_FILENAME)
-        stage = load_stage(weights).stage
-        recall = recall_table(stage, eval_caches())
-        _print_recall(recall)
-        atomic_write_bytes(args.out / "offline_stage_recall.json", json.dumps(recall, indent=2).encode())
-        return 0
-
-    t0 = time.time()
-    train_cache = cached(cache_path("train"),
-                         lambda: build_cache(training_frames(config, pre_names), backbone, stage_config.size_divisible,
-                                             total=config.frames, desc="training frames"), "train")
-    t_data = time.time() - t0
-    classes = sorted({n for labels in train_cache.labels for n in labels})
-    stage = OfflineStage(classes, stage_config)
-    t1 = time.time()
-    history = train_stage(stage, train_cache, config)
-    t_train = time.time() - t1
-    round_to_storage(stage)  # measure exactly what is shipped
-    extractor = FeatureExtractor(stage, PretrainNormalizer.from_stats(torch.zeros(stage.feature_dim), 1.0), backbone,
-                                 ExtractorConfig())
-    normalizer = feature_statistics(extractor, train_cache, config.stats_frames, config.seed)
-    recall = recall_table(stage, eval_caches())
-    _print_recall(recall)
-    metrics = {
-        "command": "r1det pretrain " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "config": dataclasses.asdict(config),
-        "architecture": {"neck_channels": stage_config.neck.out_channels,
-                         "anchor_sizes": [list(a) for a in stage_config.rpn.anchor_sizes],
-                         "aspect_ratios": list(stage_config.rpn.aspect_ratios), "feature_dim": stage.feature_dim},
-        "data": {"description": description, "train_frames": len(train_cache),
-                 "train_sources": {s: train_cache.sources.count(s) for s in sorted(set(train_cache.sources))},
-                 "train_instances": len(classes), "train_scenes": train_cache.num_scenes,
-                 "train_boxes": box_size_summary(train_cache), "test_instances": len(test_names)},
-        "losses": history,
-        "recall": {k: {kk: vv for kk, vv in v.items() if kk != "boxes"} for k, v in recall.items()},
-        "test_boxes": {k: v["boxes"] for k, v in recall.items()},
-        "normalizer": {"mean_norm": normalizer.mean_norm, "stats_frames": config.stats_frames},
-        "timing_s": {"data": t_data, "train": t_train},
-        "machine": f"{platform.machine()} CPU, {torch.get_num_threads()} torch threads",
-    }
-    out = args.out
-    save_stage(out / WEIGHTS_FILENAME, stage, normalizer, {k: metrics[k] for k in ("config", "recall", "losses")})
-    atomic_write_bytes(out / METRICS_FILENAME, json.dumps(metrics, indent=2).encode())
-    write_model_card(out / CARD_FILENAME, metrics)
-    print(f"wrote {out / WEIGHTS_FILENAME}, {out / METRICS_FILENAME}, {out / CARD_FILENAME}", file=sys.stderr)
-    return 0
+        return _evaluate_only(run, args.weights or (args.out / WEIGHTS_FILENAME), args.out)
+    command = "r1det pretrain " + " ".join(argv if argv is not None else sys.argv[1:])
+    return _train_and_ship(run, args.out, command)
 
 
 def _print_recall(recall: dict[str, dict[str, Any]]) -> None:

@@ -93,6 +93,13 @@ def test_satisfies_the_online_stage_protocol(extractor):
     assert isinstance(extractor.feature_dim, int)
 
 
+def test_roi_features_of_no_boxes(extractor):
+    trunk, sizes = extractor.trunk(frames(1))
+    feats, _ = extractor.stage.propose(trunk, sizes)
+    out = extractor.stage.roi_features(feats, [torch.zeros((0, 4))], sizes)
+    assert len(out) == 1 and out[0].shape == (0, 1024)
+
+
 def test_extract_edge_cases(extractor):
     assert extractor.extract([]) == []
     with pytest.raises(ValueError, match="mode"):

@@ -124,6 +124,29 @@ def test_training_time_cap_stops_before_the_first_batch(backbone):
     assert all(torch.equal(before[k], v) for k, v in stage.state_dict().items())
 
 
+def test_lr_schedule_warms_up_then_anneals_by_batches_or_by_time():
+    from r1det.detection.pretrain import _lr_factor
+
+    assert _lr_factor(0, 1000, 10) == pytest.approx(0.1) and _lr_factor(9, 1000, 10) == pytest.approx(1.0)
+    assert _lr_factor(10, 1000, 10) == pytest.approx(1.0) and _lr_factor(1000, 1000, 10) == pytest.approx(0.05)
+    assert _lr_factor(20, 1000, 10, time_fraction=1.0) == pytest.approx(0.05)  # the time cap is reached
+    assert _lr_factor(505, 1000, 10, time_fraction=0.1) == pytest.approx(0.525)  # batches lead: halfway
+
+
+def test_frames_without_objects_train_as_negatives(backbone):
+    from r1det.detection.pretrain_data import LabelledFrame
+
+    empty = LabelledFrame(np.full((240, 320, 3), 90, np.uint8), np.zeros((0, 4)), [], "table")
+    cache = build_cache(iter([empty, next(synthetic_frames(1, seed=8, classes=["ellipse_1"]))]), backbone, 32)
+    t = make_targets(cache, [0], {"ellipse_1": 0})
+    assert t[0]["boxes"].shape == (0, 4) and t[0]["labels"].shape == (0,)
+    stage = OfflineStage(["ellipse_1"])
+    stage.train()
+    trunk, sizes = cache.batch([0, 1])
+    losses = stage(trunk, sizes, make_targets(cache, [0, 1], {"ellipse_1": 0}))
+    assert all(torch.isfinite(v) for v in losses.values())
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="data"):
         PretrainConfig(data="imagenet")
