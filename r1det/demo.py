@@ -17,16 +17,8 @@ import numpy as np
 
 from r1det.bus import Detections, GroundTruth
 from r1det.bus.config import load_bus_config
+from r1det.eval.voc import box_iou_np
 from r1det.launcher import Launcher, load_manifest
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two [4] boxes (x1, y1, x2, y2) in pixels; 0 when they do not overlap."""
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def watch_object(node, obj: str, seconds: float) -> tuple[int, int, list[float]]:
@@ -49,7 +41,7 @@ def watch_object(node, obj: str, seconds: float) -> tuple[int, int, list[float]]
     for port in (rois, gts):
         port.close()
         node.forget(port)
-    ious = [box_iou(blobs[s], truth[s]) for s in blobs if s in truth]
+    ious = [float(box_iou_np(blobs[s][None], truth[s][None])[0, 0]) for s in blobs if s in truth]
     return len(truth), len(blobs), ious
 
 
