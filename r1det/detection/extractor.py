@@ -7,7 +7,6 @@ holds the pre-training statistics the on-line stage applies.
 
 from __future__ import annotations
 
-import importlib.resources
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,7 +17,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-import r1det
 from r1det.detection.backbone import EfficientNetLite0Backbone, images_to_tensor
 from r1det.detection.feature_stats import PretrainNormalizer
 from r1det.detection.offline_stage import OfflineStage, padded_size
@@ -29,20 +27,19 @@ MODES = ("train", "test")
 
 
 def shipped_weights_path() -> Path:
-    """Where the shipped weights are: package data ``r1det/models/`` (installed wheel) or the repository's
-    top-level ``models/`` (source checkout). Raises FileNotFoundError saying where it looked."""
-    candidates = []
+    """Where the shipped weights are: the ``models/`` data folder (``r1det/_data/models`` in an installed
+    wheel, the repository's top-level ``models/`` in a checkout; see :mod:`r1det.resources`).
+    Raises FileNotFoundError saying where it looked."""
+    from r1det.resources import data_path
+
     try:
-        candidates.append(Path(str(importlib.resources.files("r1det") / "models" / WEIGHTS_FILENAME)))
-    except (ModuleNotFoundError, TypeError):
-        pass
-    candidates.append(Path(r1det.__file__).resolve().parent.parent / "models" / WEIGHTS_FILENAME)
-    for c in candidates:
-        if c.is_file():
-            return c
-    raise FileNotFoundError(
-        f"shipped off-line stage weights '{WEIGHTS_FILENAME}' not found (looked in {[str(c) for c in candidates]}); "
-        "run `r1det pretrain --out models` to create them")
+        path = data_path("models") / WEIGHTS_FILENAME
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{e}; run `r1det pretrain --out models` to create the off-line stage weights") from None
+    if not path.is_file():
+        raise FileNotFoundError(f"shipped off-line stage weights not found at {path}; "
+                                "run `r1det pretrain --out models` to create them")
+    return path
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,6 @@ extractor protocol and construction from stored statistics.
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 from r1det.detection.normalization import FeatureNormalizer

@@ -279,8 +279,10 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         "## Training data (pre-training instances only; the 21 test instances are never shown)",
         f"- source: {d['description']['kind']}; seed {c['seed']}",
         f"- {d['train_frames']} frames ({d['train_sources']}), {d['train_instances']} instances, {d['train_scenes']} scenes",
-        f"- ground-truth boxes: {d['train_boxes']}",
-        f"- {c['epochs']} epochs, batch {c['batch_size']}, AdamW lr {c['lr']}, weight decay {c['weight_decay']}",
+        f"- ground-truth boxes: {_boxes_text(d['train_boxes'])}",
+        f"- schedule: {c['epochs']} epochs planned, batch {c['batch_size']}, AdamW lr {c['lr']} (warm-up "
+        f"{c['warmup_iters']} batches, cosine to 5 %), weight decay {c['weight_decay']}; "
+        + _cap_text(c, metrics["losses"], d["train_frames"]),
         f"- wall time: data + cache {metrics['timing_s']['data']:.0f} s"
         + (" (loaded from --cache-dir; rendering + caching 3000 frames took about 600 s)"
            if metrics['timing_s'].get('data_from_cache_dir') else "")
@@ -297,6 +299,8 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "| scenes | frames | gt boxes | recall |", "|---|---|---|---|"]
     for kind, v in r.items():
         lines.append(f"| {kind} | {v['frames']} | {v['total']} | {v['recall']:.4f} |")
+    for kind, b in metrics.get("test_boxes", {}).items():
+        lines.append(f"- {kind} test boxes: {_boxes_text(b)}")
     lines += ["", "## Intended use and limits",
               "- Input: RGB frames at about 320x240 (the anchors and the RoI level rule are set for objects of",
               "  8-250 px). Output: up to 500 (train) / 300 (test) proposals per frame and their 1024-d fc7",
@@ -304,8 +308,29 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
-              "Measure recall only: `python -m r1det.detection.pretrain --eval-only`.", ""]
+              "Without `--cache-dir` the frames are rendered and cached first (about 10 min on this machine);",
+              "`--train-minutes` only caps training time. The uncapped full schedule is plain `r1det pretrain`",
+              "(3000 frames, 3 epochs = 2250 batches).",
+              "Measure recall only: `python -m r1det.detection.pretrain --eval-only` (renders the test frames",
+              "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
+
+
+def _boxes_text(b: dict[str, float]) -> str:
+    if not b.get("boxes"):
+        return "none"
+    return (f"{b['boxes']} ({b['boxes_per_frame']:.2f} per frame), side sqrt(area) p5 / median / p95 = "
+            f"{b['side_p5_px']:.0f} / {b['side_median_px']:.0f} / {b['side_p95_px']:.0f} px")
+
+
+def _cap_text(c: dict[str, Any], losses: list[dict[str, float]], frames: int) -> str:
+    ran = sum(int(h["batches"]) for h in losses)
+    planned = math.ceil(frames / c["batch_size"]) * c["epochs"]
+    if ran >= planned:
+        return f"all {planned} batches ran"
+    return (f"stopped by the --train-minutes {c['train_minutes']:g} cap after {ran} of {planned} batches "
+            f"({ran / max(1, math.ceil(frames / c['batch_size'])):.2f} epochs); the learning rate was annealed "
+            "against the cap's time, so the run ended at the schedule's final rate")
 
 
 # ----------------------------------------------------------------------------------------------- main
