@@ -20,6 +20,7 @@ DELEGATED: dict[tuple[str, ...], str] = {
     ("bench", "sim"): "r1det.sim.bench:main",
     ("bench", "bus"): "r1det.bench.bus:main",
     ("bench", "detector"): "r1det.bench.detector:main",
+    ("bench", "falkon"): "r1det.detection.bench_train:main",
     ("pretrain",): "r1det.detection.pretrain:main",
     ("record",): "r1det.tools.recorder:record_main",
     ("play",): "r1det.tools.recorder:play_main",
