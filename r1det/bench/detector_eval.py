@@ -1,0 +1,84 @@
+"""Scoring of the detector benchmark: detections of a model on labelled frames -> VOC07 mAP.
+
+Both models (the on-line detector and the fine-tuned baseline) are scored by the same function, on the
+same frames, with :func:`r1det.eval.voc.evaluate_detections` (11-point AP at IoU 0.5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from r1det.detection.pretrain_data import LabelledFrame
+from r1det.eval.voc import VocResult, box_iou_np, evaluate_detections
+
+__all__ = ["Dets", "predict_online", "keep_labels", "score", "top1_breakdown"]
+
+#: Detections of one image: (boxes float32 [K, 4] xyxy pixels, scores float32 [K], K labels), best first.
+Dets = tuple[np.ndarray, np.ndarray, list[str]]
+
+
+def predict_online(detector, frames: Sequence[LabelledFrame], desc: str = "predict") -> list[Dets]:
+    """``OnlineDetector.predict`` on every frame (progress bar), as numpy."""
+    out: list[Dets] = []
+    for f in tqdm(frames, desc=desc, unit="frame", mininterval=2, leave=False):
+        d = detector.predict(f.image)
+        out.append((d.boxes.numpy().reshape(-1, 4), d.scores.numpy().reshape(-1), list(d.labels)))
+    return out
+
+
+def keep_labels(det: Dets, allowed: Collection[str]) -> Dets:
+    """The detections whose label is in ``allowed`` (order kept). Empty input gives empty output."""
+    boxes, scores, labels = det
+    keep = np.array([lab in allowed for lab in labels], dtype=bool).reshape(-1)
+    return (np.asarray(boxes, np.float32).reshape(-1, 4)[keep], np.asarray(scores, np.float32).reshape(-1)[keep],
+            [lab for lab, k in zip(labels, keep) if k])
+
+
+def score(dets: Sequence[Dets], frames: Sequence[LabelledFrame], classes: Collection[str],
+          per_frame_gt_classes: bool = False) -> VocResult:
+    """VOC07 mAP of ``dets`` against the frames' ground truth, over the trained ``classes``.
+
+    Ground truth of objects outside ``classes`` is ignored (an untrained object cannot be detected).
+    With ``per_frame_gt_classes`` a frame's detections count only for the classes present in its own
+    ground truth (the table-top rule of the paper's Table I: a group's sequence is scored on that
+    group's objects); otherwise every detection counts, so a confusion with another object is a false
+    positive.
+    """
+    if len(dets) != len(frames):
+        raise ValueError(f"got detections for {len(dets)} frames, expected {len(frames)}")
+    allowed = set(classes)
+    gts, kept = [], []
+    for det, f in zip(dets, frames):
+        keep = [lab in allowed for lab in f.labels]
+        labels = [lab for lab, k in zip(f.labels, keep) if k]
+        gts.append((f.boxes.reshape(-1, 4)[np.array(keep, dtype=bool)], labels))
+        kept.append(keep_labels(det, set(labels) if per_frame_gt_classes else allowed))
+    return evaluate_detections(kept, gts)
+
+
+def top1_breakdown(dets: Sequence[Dets], frames: Sequence[LabelledFrame], iou: float = 0.5) -> dict[str, float]:
+    """Where single-object frames go wrong: the fate of each frame's best-scoring detection.
+
+    Args:
+        dets: per frame, detections best first (as ``predict_online``). frames: one GT box each (hand-held).
+    Returns:
+        fractions of the frames (summing to 1): "correct" (right label, IoU >= ``iou`` with the GT),
+        "right_label_bad_box", "wrong_label", "no_detection"; 0.0 each for no frames.
+    """
+    counts = {"correct": 0, "right_label_bad_box": 0, "wrong_label": 0, "no_detection": 0}
+    for (boxes, scores, labels), f in zip(dets, frames):
+        if len(labels) == 0:
+            counts["no_detection"] += 1
+            continue
+        k = int(np.argmax(scores))
+        if labels[k] not in f.labels:
+            counts["wrong_label"] += 1
+            continue
+        gt = f.boxes.reshape(-1, 4)[[lab == labels[k] for lab in f.labels]]
+        good = box_iou_np(np.asarray(boxes, np.float64).reshape(-1, 4)[k:k + 1], gt.astype(np.float64)).max() >= iou
+        counts["correct" if good else "right_label_bad_box"] += 1
+    n = max(1, len(frames))
+    return {key: v / n for key, v in counts.items()}
