@@ -10,7 +10,8 @@ uses ``CongestionControl.BLOCK``).
 Garbage, a wrong message type, wrong shapes or an oversized payload are dropped when read and counted
 in :attr:`InPort.stats`; one warning is logged per port per 10 s, and the process keeps running.
 (Payloads are decoded by the reader, not on Zenoh's thread: a latest-only port never spends time on
-the frames it skips.)
+the frames it skips; a bad payload that a newer message replaces before it is read is counted as
+overwritten, like any skipped frame. Oversized payloads are counted on arrival.)
 """
 from __future__ import annotations
 
@@ -198,16 +199,25 @@ class InPort(_Port):
 
     # ------------------------------------------------------------ delivery
     def _reject(self, why: str) -> None:
-        self.stats.dropped_bad += 1
-        self.stats.last_error = why
-        now = time.monotonic()
-        if now - self._last_warning > 10.0:
-            self._last_warning = now
+        with self._cond:  # called from the Zenoh thread and from readers
+            self.stats.dropped_bad += 1
+            self.stats.last_error = why
+            now = time.monotonic()
+            warn = now - self._last_warning > 10.0
+            if warn:
+                self._last_warning = now
+        if warn:
             log.warning("%s: dropped a bad message (%s); %d dropped so far", self.name, why, self.stats.dropped_bad)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a Zenoh thread: only buffer the sample and wake the reader. Copying and decoding
-        # happen in read(), so a latest-only port pays nothing for the frames it never reads.
+        # happen in read(), so a latest-only port pays nothing for the frames it never reads. The size
+        # check is free (no copy) and done here, so an oversized payload is counted even if a newer
+        # message replaces it before it is read.
+        limit = self.node.config.max_payload
+        if len(sample.payload) > limit:
+            self._reject(f"payload of {len(sample.payload)} bytes exceeds the {limit}-byte limit")
+            return
         with self._cond:
             if len(self._buf) == self._buf.maxlen:
                 self.stats.overwritten += 1
@@ -217,9 +227,6 @@ class InPort(_Port):
     def _decode(self, sample: zenoh.Sample) -> Message | None:
         payload = sample.payload
         limit = self.node.config.max_payload
-        if len(payload) > limit:
-            self._reject(f"payload of {len(payload)} bytes exceeds the {limit}-byte limit")
-            return None
         try:
             msg = decode(payload.to_bytes(), self.msg_type, max_size=limit)
         except DecodeError as e:

@@ -125,6 +125,10 @@ def test_rpc_builtins_unknown_command_and_missing_port(pipeline, node):
 def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, payload):
     key = names.data_key(node.namespace, "/camera/depthImage:o")  # the blobber listens to this key
     client = node.rpc_client("/blobber/rpc")
+    camera = node.rpc_client("/camera/rpc")
+    # pause the camera: on a latest-only port a valid frame arriving right behind the garbage would
+    # replace it unread (counted as overwritten, not as bad)
+    assert camera.call("pause") == "ok paused"
     before = json.loads(client.call("status")[3:])["dropped_bad"]
     if payload == "huge":
         payload = b"\x00" * (70 * 1024 * 1024)
@@ -134,6 +138,7 @@ def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, pa
 
     node.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
     wait_until(lambda: json.loads(client.call("status")[3:])["dropped_bad"] > before, 10, what="drop counted")
+    assert camera.call("resume") == "ok resumed"
     # still alive and still working on valid frames
     dets = node.in_port("/t/after:i", Detections, connect=["/blobExtractor/roi:o"])
     try:
