@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import queue
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -143,7 +144,11 @@ class InPort(_Port):
                  queue_size: int = 1024, callback: Callable[[Message], None] | None = None) -> None:
         super().__init__(node, name, msg_type)
         self.strict = strict
-        self._buf: collections.deque = collections.deque(maxlen=queue_size if strict else 1)
+        # latest-only: a one-slot deque under a condition; strict: a C-level SimpleQueue, whose put/get
+        # cost less per message than a Python condition (measurable at thousands of images per second)
+        self._buf: collections.deque = collections.deque(maxlen=1)
+        self._queue: "queue.SimpleQueue[zenoh.Sample | None]" = queue.SimpleQueue()
+        self._queue_size = queue_size
         self._cond = threading.Condition()
         self._subs: dict[str, zenoh.Subscriber] = {}
         self._last_warning = 0.0
@@ -218,8 +223,17 @@ class InPort(_Port):
         if len(sample.payload) > limit:
             self._reject(f"payload of {len(sample.payload)} bytes exceeds the {limit}-byte limit")
             return
+        if self.strict:
+            if self._queue.qsize() >= self._queue_size:
+                try:
+                    self._queue.get_nowait()  # full: drop the oldest
+                    self.stats.overwritten += 1
+                except queue.Empty:
+                    pass
+            self._queue.put(sample)
+            return
         with self._cond:
-            if len(self._buf) == self._buf.maxlen:
+            if self._buf:
                 self.stats.overwritten += 1
             self._buf.append(sample)
             self._cond.notify_all()
@@ -241,22 +255,44 @@ class InPort(_Port):
         closes. Invalid payloads met on the way are dropped and counted."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
-            with self._cond:
-                while not self._buf:
-                    if self._closed:
-                        return None
-                    remaining = None if deadline is None else deadline - time.monotonic()
-                    if remaining is not None and remaining <= 0:
-                        return None
-                    self._cond.wait(remaining if remaining is not None else 0.5)
-                sample = self._buf.popleft()
+            sample = self._next_strict(deadline) if self.strict else self._next_latest(deadline)
+            if sample is None:
+                return None
             msg = self._decode(sample)
             if msg is not None:
                 return msg
 
+    def _next_latest(self, deadline: float | None) -> zenoh.Sample | None:
+        with self._cond:
+            while not self._buf:
+                if self._closed:
+                    return None
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                self._cond.wait(remaining if remaining is not None else 0.5)
+            return self._buf.popleft()
+
+    def _next_strict(self, deadline: float | None) -> zenoh.Sample | None:
+        while True:
+            if self._closed and self._queue.empty():
+                return None
+            remaining = 0.5 if deadline is None else deadline - time.monotonic()
+            try:
+                if remaining <= 0:
+                    sample = self._queue.get_nowait()
+                else:
+                    sample = self._queue.get(timeout=min(remaining, 0.5))
+            except queue.Empty:
+                if deadline is not None and time.monotonic() >= deadline:
+                    return None
+                continue
+            if sample is not None:  # None: the wake-up sent by close()
+                return sample
+
     def pending(self) -> int:
         with self._cond:
-            return len(self._buf)
+            return self._queue.qsize() if self.strict else len(self._buf)
 
     def _callback_loop(self) -> None:
         while True:
@@ -277,6 +313,7 @@ class InPort(_Port):
             subs, self._subs = list(self._subs.values()), {}
             super().close()
             self._cond.notify_all()
+        self._queue.put(None)  # wakes a strict reader
         for sub in subs:
             sub.undeclare()
         if self._cb_thread is not None and self._cb_thread is not threading.current_thread():
