@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from r1det.detection.backbone import LEVELS, EfficientNetLite0Backbone
+from r1det.detection.backbone import EfficientNetLite0Backbone
 from r1det.detection.faster_rcnn import build_faster_rcnn
 from r1det.detection.offline_stage import OfflineStage
 from r1det.detection.pretrain_data import LabelledFrame
@@ -106,22 +106,7 @@ class PartlyTrainableTrunk(EfficientNetLite0Backbone):
                     p.requires_grad_(True)
 
     def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":  # the parent's forward is all no_grad
-        if x.ndim != 4 or x.shape[1] != 3:
-            raise ValueError(f"x is expected to be Tensor[B, 3, H, W], got shape {tuple(x.shape)}")
-        wanted = {LEVELS[lv][0]: lv for lv in self.levels}
-        out: OrderedDict[str, Tensor] = OrderedDict()
-        net = self.net
-        grad = torch.is_grad_enabled()
-        with torch.set_grad_enabled(grad and self.trainable_from == 0):
-            x = net._swish(net._bn0(net._conv_stem(x)))
-        for idx, block in enumerate(net._blocks):
-            with torch.set_grad_enabled(grad and idx >= self.trainable_from):
-                x = block(x)
-            if idx in wanted:
-                out[wanted[idx]] = x
-            if idx == self._last_block:
-                break
-        return out
+        return self.run_trunk(x, grad_from=self.trainable_from)
 
 
 def _to_input(frame: LabelledFrame) -> Tensor:

@@ -104,14 +104,24 @@ class EfficientNetLite0Backbone(nn.Module):
 
     @torch.no_grad()
     def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":
+        return self.run_trunk(x, grad_from=None)
+
+    def run_trunk(self, x: Tensor, grad_from: int | None) -> "OrderedDict[str, Tensor]":
+        """The stem and blocks up to the deepest wanted level -> {level: Tensor[B, C, h, w]}.
+
+        ``grad_from``: index of the first block that records gradients (when grad mode is on; 0 also
+        covers the stem); ``None``: none does (the frozen trunk)."""
         if x.ndim != 4 or x.shape[1] != 3:
             raise ValueError(f"x is expected to be Tensor[B, 3, H, W], got shape {tuple(x.shape)}")
         wanted = {LEVELS[lv][0]: lv for lv in self.levels}
         out: OrderedDict[str, Tensor] = OrderedDict()
         net = self.net
-        x = net._swish(net._bn0(net._conv_stem(x)))
+        grad = torch.is_grad_enabled() and grad_from is not None
+        with torch.set_grad_enabled(grad and grad_from == 0):
+            x = net._swish(net._bn0(net._conv_stem(x)))
         for idx, block in enumerate(net._blocks):
-            x = block(x)
+            with torch.set_grad_enabled(grad and idx >= grad_from):
+                x = block(x)
             if idx in wanted:
                 out[wanted[idx]] = x
             if idx == self._last_block:
