@@ -29,6 +29,7 @@ from r1det.detection.extractor_protocol import FeatureExtractor
 from r1det.detection.falkon import Falkon, GaussianKernel
 from r1det.detection.minibootstrap import Minibootstrap
 from r1det.detection.serialization import atomic_save, load_checked
+from r1det.detection.stacked_scorer import StackedScorer
 
 __all__ = ["Detections", "ClassReport", "OnlineDetector", "MODEL_VERSION", "DATASET_VERSION"]
 
@@ -96,6 +97,9 @@ class OnlineDetector:
         self.dataset = DetectionDataset(self.feature_dim)
         self._classifiers: dict[str, Falkon] = {}
         self._refiners: dict[str, BoxRefiner] = {}
+        # one kernel product for all classes at inference, rebuilt when any classifier changes
+        self._scorer: StackedScorer | None = None
+        self._scorer_for: list[Falkon] = []  # the classifiers it was built from (held, compared by identity)
 
     @property
     def classes(self) -> list[str]:
@@ -251,7 +255,7 @@ class OnlineDetector:
             return Detections.empty()
         feats = self._normalise(feats.float(), inplace=False)  # the extractor may keep its output
         names = self.classes
-        scores = torch.stack([self._classifiers[n].predict(feats) for n in names], dim=1)  # [R, C]
+        scores = self._stacked_scorer()(feats)  # [R, C]
         rows, cols = torch.nonzero(scores > self.config.score_threshold, as_tuple=True)
         if rows.numel() == 0:
             return Detections.empty()
@@ -264,6 +268,13 @@ class OnlineDetector:
             sel = cols == c
             boxes[sel] = self._refiners[names[c]].predict(feats[rows[sel]], proposals[rows[sel]], image_size=size)
         return Detections(boxes, cand_scores.float(), [names[c] for c in cols.tolist()])
+
+    def _stacked_scorer(self) -> StackedScorer:
+        current = list(self._classifiers.values())
+        if (self._scorer is None or len(current) != len(self._scorer_for)
+                or any(a is not b for a, b in zip(current, self._scorer_for))):
+            self._scorer, self._scorer_for = StackedScorer(current), current
+        return self._scorer
 
     # -- persistence -----------------------------------------------------------------------------------
     def save_model(self, path: str | os.PathLike[str]) -> None:

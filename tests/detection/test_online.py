@@ -188,8 +188,11 @@ def test_max_detections_and_nms(extractor):
 
 
 def test_forget_and_replace(detector):
+    img = draw("red", np.random.default_rng(21))[0]
+    assert "red" in detector.predict(img).labels  # builds the stacked scorer over both classes
     detector.forget("red")
     assert detector.classes == ["blue"]
+    assert "red" not in detector.predict(img).labels  # the scorer follows the classifiers
     assert "red" not in detector.dataset.labels()
     assert all(f.source != "train:red" for f in detector.dataset.frames)
     with pytest.raises(ValueError, match="unknown class 'red'"):
