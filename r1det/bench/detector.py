@@ -47,7 +47,7 @@ from r1det.bench.detector_data import HandheldSpec, TableSpec, handheld_frames, 
 from r1det.bench.detector_eval import predict_online, score, top1_breakdown
 from r1det.bench.detector_report import TARGETS, format_table, plot_report, speedup_verdict, table_rows
 from r1det.detection.config import OnlineDetectorConfig
-from r1det.detection.extractor import FeatureExtractor, shipped_weights_path
+from r1det.detection.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
 from r1det.detection.online import OnlineDetector
 from r1det.detection.pretrain_data import LabelledFrame
 from r1det.eval.voc import VocResult
@@ -71,6 +71,7 @@ class DetectorBenchConfig:
         baseline_evals: evaluations spread over the budget (besides epoch ends and the end).
         eval_incremental: also score the model as it is after the 21 ``train`` calls, before ``retrain``.
         threads: torch CPU threads.
+        test_proposals: RoIs per test image (0: the extractor's default).
     """
 
     seed: int = 0
@@ -86,6 +87,7 @@ class DetectorBenchConfig:
     baseline_trainable_from: int = 8
     eval_incremental: bool = True
     threads: int = 2
+    test_proposals: int = 0
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_objects <= 21:
@@ -309,7 +311,10 @@ def run(config: DetectorBenchConfig, weights: Path, quick: bool = False) -> dict
     t_start = time.perf_counter()
     load_before = os.getloadavg()
     torch.set_num_threads(config.threads)
-    extractor = FeatureExtractor.from_weights(weights)
+    ex_cfg = ExtractorConfig()
+    if config.test_proposals:
+        ex_cfg = dataclasses.replace(ex_cfg, test_proposals=config.test_proposals)
+    extractor = FeatureExtractor.from_weights(weights, ex_cfg)
     frames = render_frames(config)
     online_cfg = OnlineDetectorConfig()
     cache = CachedExtractor(extractor, getattr(torch, online_cfg.storage_dtype))
@@ -366,13 +371,16 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--baseline-epochs", type=int, default=None, help="cap on baseline epochs (0: none)")
     g.add_argument("--baseline-evals", type=int, default=None, help="baseline evaluations within the budget")
     g.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
+    g.add_argument("--test-proposals", type=int, default=None,
+                   help="RoIs per test image (default: the extractor's, 300)")
     return p
 
 
 def _config(a: argparse.Namespace) -> DetectorBenchConfig:
     names = {"objects": "n_objects", "train_frames": "train_frames", "heldout_frames": "heldout_frames",
              "table_frames": "table_frames", "fps_frames": "fps_frames", "baseline_minutes": "baseline_minutes",
-             "baseline_epochs": "baseline_epochs", "baseline_evals": "baseline_evals", "threads": "threads"}
+             "baseline_epochs": "baseline_epochs", "baseline_evals": "baseline_evals", "threads": "threads",
+             "test_proposals": "test_proposals"}
     overrides = {field: getattr(a, arg) for arg, field in names.items() if getattr(a, arg) is not None}
     overrides["seed"] = a.seed
     return DetectorBenchConfig.quick(**overrides) if a.quick else DetectorBenchConfig(**overrides)

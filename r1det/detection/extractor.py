@@ -42,18 +42,41 @@ def shipped_weights_path() -> Path:
     return path
 
 
+HEAD_DTYPES = ("auto", "float32", "bfloat16")
+
+
 @dataclass(frozen=True)
 class ExtractorConfig:
-    """train_proposals / test_proposals: RoIs per image in each mode (500 / 300, authors' values);
-    batch_size: images per backbone batch."""
+    """Feature extraction settings.
+
+    train_proposals / test_proposals: RoIs per image in each mode (500 / 300, the authors' values).
+    pre_nms_top_n: RPN proposals kept per pyramid level before NMS (the stage was trained with 2000;
+        1000 halves the NMS work at 320x240 for the same proposals after NMS; see docs/online_detection.md).
+    head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs them under CPU autocast, about 2-4x
+        faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
+        "auto" picks it when the CPU has them, float32 otherwise. The same dtype serves training and test
+        frames, so the classifiers see the features they are scored on.
+    batch_size: images per backbone batch.
+    """
 
     train_proposals: int = 500
     test_proposals: int = 300
+    pre_nms_top_n: int = 1000
+    head_dtype: str = "auto"
     batch_size: int = 8
 
     def __post_init__(self) -> None:
-        if min(self.train_proposals, self.test_proposals, self.batch_size) <= 0:
-            raise ValueError("train_proposals, test_proposals and batch_size must be positive")
+        if min(self.train_proposals, self.test_proposals, self.batch_size, self.pre_nms_top_n) <= 0:
+            raise ValueError("train_proposals, test_proposals, pre_nms_top_n and batch_size must be positive")
+        if self.head_dtype not in HEAD_DTYPES:
+            raise ValueError(f"head_dtype must be one of {HEAD_DTYPES}, got {self.head_dtype!r}")
+
+
+def cpu_has_bf16_matmul() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX)."""
+    cpu = getattr(torch, "cpu", None)
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
 class FeatureExtractor:
@@ -73,6 +96,9 @@ class FeatureExtractor:
         if max(config.train_proposals, config.test_proposals) > limit:
             raise ValueError(f"the stage's RPN keeps at most {limit} proposals per image in eval mode")
         self.stage = stage.eval()
+        # the extractor always runs the RPN in eval mode (train mode only differs in how many it keeps)
+        self.stage.rpn._pre_nms_top_n = {"training": config.pre_nms_top_n, "testing": config.pre_nms_top_n}
+        self.head_bf16 = config.head_dtype == "bfloat16" or (config.head_dtype == "auto" and cpu_has_bf16_matmul())
         self.normalizer = normalizer
         self.backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
         self.config = config
@@ -116,7 +142,9 @@ class FeatureExtractor:
         if boxes is not None:
             # the caller's boxes first, unchanged, as Faster R-CNN appends the ground truth to its proposals
             proposals = [torch.cat([b.to(p), p]) for b, p in zip(boxes, proposals)]
-        features = self.stage.roi_features(feats, proposals, image_sizes)
+        # RoIAlign stays float32 under autocast (torchvision casts it); fc6/fc7 run in bfloat16 if enabled
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.head_bf16):
+            features = self.stage.roi_features(feats, proposals, image_sizes)
         return [(p.float().contiguous(), f.float().contiguous()) for p, f in zip(proposals, features)]
 
     def extract(self, images: Sequence[np.ndarray], mode: str = "test",
