@@ -9,8 +9,6 @@ statistics and recall measured before saving are those of the shipped model.
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +17,7 @@ import torch
 
 from r1det.detection.feature_stats import PretrainNormalizer
 from r1det.detection.offline_stage import OfflineStage, OfflineStageConfig
+from r1det.detection.serialization import atomic_write_bytes
 
 FORMAT = "r1det-offline-stage"
 FORMAT_VERSION = 1
@@ -38,29 +37,6 @@ def round_to_storage(stage: OfflineStage) -> None:
     for t in stage.state_dict().values():
         if t.is_floating_point():
             t.copy_(t.to(STORAGE_DTYPE).to(t.dtype))
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; shipped files must be readable by all
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def save_stage(path: Path, stage: OfflineStage, normalizer: PretrainNormalizer, metadata: dict[str, Any]) -> None:

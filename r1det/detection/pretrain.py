@@ -29,10 +29,11 @@ from r1det.detection.backbone import EfficientNetLite0Backbone
 from r1det.detection.extractor import WEIGHTS_FILENAME, FeatureExtractor, ExtractorConfig
 from r1det.detection.feature_stats import PretrainNormalizer
 from r1det.detection.offline_stage import OfflineStage, OfflineStageConfig
-from r1det.detection.offline_weights import atomic_write_bytes, load_stage, round_to_storage, save_stage
+from r1det.detection.offline_weights import load_stage, round_to_storage, save_stage
 from r1det.detection.pretrain_data import (LabelledFrame, SimSceneConfig, TrunkCache, build_cache, sim_frames,
                                            synthetic_class_names, synthetic_frames)
 from r1det.detection.proposal_recall import RecallResult, proposal_recall
+from r1det.detection.serialization import atomic_write_bytes
 
 METRICS_FILENAME = "offline_stage_metrics.json"
 CARD_FILENAME = "MODEL_CARD.md"

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from r1det.detection.backbone import EfficientNetLite0Backbone, images_to_tensor
 from r1det.detection.offline_stage import padded_size
-from r1det.detection.offline_weights import atomic_write_bytes
+from r1det.detection.serialization import atomic_write_bytes
 
 MIN_BOX_SIDE = 2.0  # pixels; thinner ground-truth boxes are dropped (the RPN cannot regress to them)
 

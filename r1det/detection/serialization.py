@@ -11,23 +11,27 @@ from __future__ import annotations
 import os
 import pickle
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import torch
 
-__all__ = ["atomic_save", "load_checked"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_save", "load_checked"]
 
 
-def atomic_save(payload: dict[str, object], path: str | os.PathLike[str]) -> Path:
-    """Write payload to path atomically; the folder is created if missing. Returns the path."""
+def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], object]) -> Path:
+    """Call ``write(file)`` on a temporary file beside ``path``, fsync it, rename it over ``path`` and
+    fsync the folder; the folder is created if missing, the file is readable by all (0644). Returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -41,6 +45,16 @@ def atomic_save(payload: dict[str, object], path: str | os.PathLike[str]) -> Pat
     except OSError:
         pass  # some filesystems do not support fsync on folders
     return path
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda fh: fh.write(data))
+
+
+def atomic_save(payload: dict[str, object], path: str | os.PathLike[str]) -> Path:
+    """``torch.save`` payload to path atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda fh: torch.save(payload, fh))
 
 
 def load_checked(path: str | os.PathLike[str], kind: str, version: int) -> dict[str, object]:
