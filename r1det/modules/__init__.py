@@ -10,6 +10,7 @@ MODULES: dict[str, str] = {
     "sim": "r1det.modules.sim:SimModule",
     "gaze": "r1det.modules.gaze:GazeModule",
     "manager": "r1det.modules.manager:ManagerModule",
+    "detector": "r1det.modules.detector:DetectorModule",
 }
 
 

@@ -1,0 +1,152 @@
+"""``r1det module detector``: the on-line detector (``OnlineDetector``) on the bus.
+
+In: ``/detection/img:i`` (Image rgb8, e.g. from ``/r1sim/head/rgbImage:o``), ``/detection/annotations:i``
+(Detections: the blobber's box, tagged with the ``seq`` of its frame, from ``/blobExtractor/roi:o``),
+``/detection/refine/annotations:i`` (Annotation: boxes and labels for a frame offered in refinement).
+Out: ``/detection/dets:o`` (Detections with ``image_seq``, and the full class list in ``classes``; also
+one message without boxes, ``image_seq`` -1, whenever the classes change), ``/detection/img:o`` (the
+frame with its detections drawn), ``/detection/refine/image:o`` and ``/detection/refine/predictions:o``
+(frames offered for annotation and the detector's guesses on them, in the refine state).
+
+Behaviour, states and commands: :mod:`r1det.detection.service`. Models live in ``data_dir`` (default
+``$R1DET_DATA`` or ``$XDG_DATA_HOME/r1det``, under ``detector/``); the last model is reloaded at start.
+"""
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from r1det.bus import Annotation, Detections, Image
+from r1det.bus.config import data_home
+from r1det.config import build_config
+from r1det.module import Module, ModuleConfig
+
+
+@dataclass(frozen=True)
+class DetectorModuleConfig(ModuleConfig):
+    name: str = "detection"
+    period: float = 0.1
+    img: str = "/detection/img:i"
+    annotations: str = "/detection/annotations:i"
+    refine_annotations: str = "/detection/refine/annotations:i"
+    dets: str = "/detection/dets:o"
+    drawn: str = "/detection/img:o"
+    refine_image: str = "/detection/refine/image:o"
+    refine_predictions: str = "/detection/refine/predictions:o"
+    data_dir: str = ""            # "" = <$R1DET_DATA or XDG data dir>/detector
+    weights: str = ""             # off-line stage weights; "" = the shipped ones
+    threads: int = 2              # torch CPU threads
+    max_rate: float = 15.0        # frames scored per second at most (0: every frame it can)
+    test_proposals: int = 300
+    train_frames: int = 150
+    train_timeout: float = 60.0
+    min_box_px: float = 8.0
+    autoload: bool = True
+    autosave_dataset: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.threads <= 0 or self.max_rate < 0 or self.test_proposals <= 0:
+            raise ValueError("threads and test_proposals must be positive, max_rate >= 0")
+
+
+class DetectorModule(Module):
+    kind = "detector"
+    Config = DetectorModuleConfig
+
+    def configure(self) -> None:
+        import torch
+        import torchvision.ops  # noqa: F401  (before anything that may import triton; see docs/online_detection.md)
+
+        from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
+        from r1det.detection.online import OnlineDetector
+        from r1det.detection.service import DetectorService, DetectorServiceConfig, Outputs
+        from r1det.detection.store import ModelStore
+        from pathlib import Path
+
+        cfg = self.config
+        torch.set_num_threads(cfg.threads)
+        extractor = FeatureExtractor.from_weights(Path(cfg.weights) if cfg.weights else None,
+                                                  ExtractorConfig(test_proposals=cfg.test_proposals))
+        root = Path(cfg.data_dir) if cfg.data_dir else data_home() / "detector"
+        scfg = build_config(DetectorServiceConfig, {f.name: getattr(cfg, f.name)
+                                                   for f in dataclasses.fields(DetectorServiceConfig) if hasattr(cfg, f.name)})
+        self.dets_out = self.node.out_port(cfg.dets, Detections)
+        self.drawn_out = self.node.out_port(cfg.drawn, Image)
+        self.refine_img_out = self.node.out_port(cfg.refine_image, Image, strict=True)
+        self.refine_pred_out = self.node.out_port(cfg.refine_predictions, Detections, strict=True)
+        outputs = Outputs(detections=self._publish_dets, drawn=self._publish_drawn, refine=self._publish_refine,
+                          wants_drawn=self.drawn_out.has_readers)
+        self.service = DetectorService(OnlineDetector(extractor), ModelStore(root), scfg, outputs)
+        self.COMMANDS = DetectorService.COMMANDS
+        self.wrong_encoding = 0
+        self._seq = 0
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._work_loop, name="detector-worker", daemon=True)
+        # every frame is kept (to pair with its blob box); scoring takes the newest
+        self.img_in = self.node.in_port(cfg.img, Image, strict=True, queue_size=8, callback=self._on_image)
+        self.ann_in = self.node.in_port(cfg.annotations, Detections, strict=True, callback=self._on_box)
+        self.refine_in = self.node.in_port(cfg.refine_annotations, Annotation, strict=True, callback=self._on_annotation)
+        self._worker.start()
+
+    # ------------------------------------------------------------ ports -> service
+    def _on_image(self, msg: Image) -> None:
+        if msg.encoding != "rgb8":
+            self.wrong_encoding += 1
+            return
+        self.service.on_image(msg.seq, msg.stamp, msg.data)
+
+    def _on_box(self, msg: Detections) -> None:
+        if len(msg.boxes):
+            self.service.on_box(msg.image_seq, msg.boxes[int(np.argmax(msg.scores))])
+
+    def _on_annotation(self, msg: Annotation) -> None:
+        image = msg.image.data if msg.image is not None and msg.image.encoding == "rgb8" else None
+        self.service.on_annotation(msg.image_seq, msg.boxes, msg.labels, image)
+
+    def _work_loop(self) -> None:
+        import time
+
+        min_dt = 1.0 / self.config.max_rate if self.config.max_rate > 0 else 0.0
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            if self.service.work(timeout=0.2) and min_dt:
+                self._stop.wait(max(0.0, min_dt - (time.monotonic() - t0)))
+
+    # ------------------------------------------------------------ service -> ports
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def _publish_dets(self, image_seq: int, stamp: float, dets, classes: list[str]) -> None:
+        self.dets_out.write(Detections(seq=self._next_seq(), stamp=stamp, image_seq=image_seq,
+                                       boxes=dets.boxes.numpy().astype(np.float32),
+                                       scores=dets.scores.numpy().astype(np.float32),
+                                       labels=list(dets.labels), classes=list(classes)))
+
+    def _publish_drawn(self, image_seq: int, stamp: float, rgb: np.ndarray) -> None:
+        h, w = rgb.shape[:2]
+        self.drawn_out.write(Image(seq=image_seq, stamp=stamp, width=w, height=h, encoding="rgb8", data=rgb))
+
+    def _publish_refine(self, image_seq: int, stamp: float, rgb: np.ndarray, dets) -> None:
+        h, w = rgb.shape[:2]
+        self.refine_img_out.write(Image(seq=image_seq, stamp=stamp, width=w, height=h, encoding="rgb8", data=rgb))
+        self.refine_pred_out.write(Detections(seq=image_seq, stamp=stamp, image_seq=image_seq,
+                                              boxes=dets.boxes.numpy().astype(np.float32),
+                                              scores=dets.scores.numpy().astype(np.float32),
+                                              labels=list(dets.labels), classes=self.service.detector.classes))
+
+    # ------------------------------------------------------------ module
+    def respond(self, words: list[Any]) -> str | None:
+        return self.service.command(words)
+
+    def status(self) -> dict[str, Any]:
+        return {**self.service.status(), "wrong_encoding": self.wrong_encoding}
+
+    def close(self) -> None:
+        self._stop.set()
+        self._worker.join(timeout=30)
