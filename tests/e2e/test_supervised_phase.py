@@ -1,0 +1,105 @@
+"""The supervised phase end to end: the shipped demo application (router, sim, blobber, gaze, detector,
+manager as real processes) learns three objects through the manager's RPC port, names each on fresh
+frames of another motion, forgets one, and keeps what it learned when the detector is killed and restarted.
+"""
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import signal
+import time
+
+import pytest
+
+from r1det.bus import Detections, Image, names
+from r1det.launcher import Launcher, load_manifest
+from tests.conftest import wait_until
+
+TRAIN_FRAMES = 60
+
+
+def status(client) -> dict:
+    reply = client.call("status")
+    assert reply.startswith("ok "), reply
+    return json.loads(reply[3:])
+
+
+def overrides(manifest, **by_name):
+    mods = tuple(dataclasses.replace(m, config={**m.config, **by_name.get(m.name, {})}) for m in manifest.modules)
+    return dataclasses.replace(manifest, modules=mods)
+
+
+@pytest.fixture
+def app(bus, tmp_path, monkeypatch):
+    monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    manifest = overrides(load_manifest("demo"), detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0},
+                         manager={"poll_period": 0.2, "train_timeout": 120.0})
+    launcher = Launcher(manifest, bus, out=io.StringIO(), start_timeout=180)
+    launcher.start()
+    try:
+        yield launcher
+    finally:
+        launcher.stop()
+
+
+def taught(manager, sim, obj: str, motion: str, seed: int) -> str:
+    assert sim.call(f"scene handheld {obj} {motion} {seed}").startswith("ok")
+    time.sleep(0.5)  # the gaze finds the blob
+    spoken = obj.replace("_", " ")
+    assert manager.call(f"have a look at this {spoken}") == f"ok Let me have a look at the {spoken}"
+    wait_until(lambda: status(manager)["state"] == "inference", 150, 0.2, what=f"learning {obj}")
+    return status(manager)["last_reply"]
+
+
+def answer(manager, sim, obj: str, seed: int) -> str:
+    """'what is this' while the teacher shows ``obj`` in a motion not used for teaching."""
+    assert sim.call(f"scene handheld {obj} rotation3d {seed}").startswith("ok")
+    time.sleep(2.0)  # fresh detections of the new scene
+    return manager.call("what is this")
+
+
+def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart(app, node):
+    sim = node.rpc_client("/sim/rpc", timeout=30)
+    manager = node.rpc_client("/manager/rpc", timeout=30)
+    detector = node.rpc_client("/detection/rpc", timeout=30)
+    objects = [line.split()[0] for line in sim.call("objects").splitlines()[1:] if line.split()[2:] == ["test", "1"]][:3]
+    assert len(objects) == 3
+
+    assert manager.call("what is this").startswith("ok I don't know")  # nothing learned yet
+    for k, obj in enumerate(objects):
+        spoken = obj.replace("_", " ")
+        assert taught(manager, sim, obj, "mixed", k) == f"ok Excellent, now I know the {spoken}"
+    st = status(detector)
+    assert st["classes"] == objects and [r["label"] for r in st["learned"]] == objects
+    assert all(r["frames"] == TRAIN_FRAMES for r in st["learned"])
+
+    # detections stream, drawn images too, each with the seq of its frame
+    dets = node.in_port("/t/dets:i", Detections, connect=["/detection/dets:o"])
+    drawn = node.in_port("/t/img:i", Image, connect=["/detection/img:o"])
+    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, 20, what="detections")
+    assert msg.classes == objects
+    assert wait_until(lambda: drawn.read(timeout=0.5), 20, what="drawn image").data.shape == (240, 320, 3)
+
+    for k, obj in enumerate(objects):
+        assert answer(manager, sim, obj, 100 + k) == f"ok It is the {obj.replace('_', ' ')}", obj
+
+    gone = objects[0]
+    assert manager.call(f"forget the {gone.replace('_', ' ')}") == f"ok Ok, I forgot the {gone.replace('_', ' ')}"
+    assert status(detector)["classes"] == objects[1:]
+    assert manager.call(f"where is the {gone.replace('_', ' ')}").startswith(f"fail I don't know the {gone.replace('_', ' ')}")
+
+    # garbage on the detector's ports is dropped and counted, never a crash
+    before = status(detector)["dropped_bad"]
+    for source in ("/r1sim/head/rgbImage:o", "/blobExtractor/roi:o"):  # what the detector listens to
+        node.session.put(names.data_key(node.namespace, source), b"\x00garbage")
+    wait_until(lambda: status(detector)["dropped_bad"] >= before + 2, 10, what="garbage counted")
+
+    # the detector dies; the launcher restarts it and it reloads its last model
+    child = next(c for c in app.children if c.spec.name == "detection")
+    child.proc.send_signal(signal.SIGKILL)
+    wait_until(lambda: (app.watch_once(), child.state == "running" and child.restarts == 1)[1], 180, 0.5,
+               what="the detector restarted")
+    assert status(detector)["classes"] == objects[1:]
+    assert answer(manager, sim, objects[2], 200) == f"ok It is the {objects[2].replace('_', ' ')}"
