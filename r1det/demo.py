@@ -1,99 +1,174 @@
-"""``r1det demo``: the main demo, headless.
+"""``r1det demo``: the main demo, headless: the simulated R1 learns the objects of one test group.
 
-Starts ``ports/demo.toml`` (a local router if none runs, the simulator, the blob extractor, the gaze
-controller) as separate processes, then for each object of one test group: the teacher shows it in hand, and the robot
-extracts its bounding box from depth alone; the demo compares every extracted box with the
-simulator's ground truth (paired by frame ``seq``) and prints what happens. ``--keep`` leaves the
-application running afterwards (Ctrl-C stops it), so you can type ``r1det rpc /sim/rpc`` and watch
-``r1det read /blobExtractor/roi:o``.
+Starts ``ports/demo.toml`` (a local router if none runs, the simulator, the blob extractor, the gaze, the
+on-line detector and the manager) as separate processes, then tells the story over the manager's RPC
+port, as a teacher would speak to the robot:
+
+1. for each object of the group, the teacher shows it in hand (mixed motion) and says "have a look at
+   this <object>"; the robot tracks the closest blob, collects frames with the blob's box (the automatic
+   supervision, compared here with the simulator's ground truth) and learns the object;
+2. each object is shown again in another motion (3D rotation, another seed) and the teacher asks
+   "what is this".
+
+It prints the dialogue, the seconds each object took to learn and the answers. The detector keeps its
+models under ``<data dir>/demo`` (``$R1DET_DATA`` or the XDG data dir), so the demo never touches the
+models of your own runs; it starts by forgetting what an earlier demo taught. ``--keep`` leaves the
+application running afterwards (Ctrl-C stops it): type sentences in ``r1det rpc /manager/rpc`` and watch
+``r1det read /detection/dets:o``.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+import threading
 import time
 
 import numpy as np
 
 from r1det.bus import Detections, GroundTruth
-from r1det.bus.config import load_bus_config
+from r1det.bus.config import data_home, load_bus_config
 from r1det.eval.voc import box_iou_np
 from r1det.launcher import Launcher, load_manifest
 
 
-def watch_object(node, obj: str, seconds: float) -> tuple[int, int, list[float]]:
-    """Frames seen, blobs extracted and the IoU of each blob with the ground truth over ``seconds``."""
-    rois = node.in_port(f"/demo/roi/{obj}:i", Detections, strict=True, connect=["/blobExtractor/roi:o"])
-    gts = node.in_port(f"/demo/gt/{obj}:i", GroundTruth, strict=True, connect=["/r1sim/gt:o"])
-    truth: dict[int, np.ndarray] = {}
-    blobs: dict[int, np.ndarray] = {}
-    t_end = time.monotonic() + seconds
-    while time.monotonic() < t_end:
-        g = gts.read(timeout=0.05)
-        while g is not None:
-            if g.camera == "head" and obj in g.labels:
-                truth[g.image_seq] = g.boxes[g.labels.index(obj)]
-            g = gts.read(timeout=0)
-        r = rois.read(timeout=0)
-        while r is not None:
-            blobs[r.image_seq] = r.boxes[0]
-            r = rois.read(timeout=0)
-    for port in (rois, gts):
-        port.close()
-        node.forget(port)
-    ious = [float(box_iou_np(blobs[s][None], truth[s][None])[0, 0]) for s in blobs if s in truth]
-    return len(truth), len(blobs), ious
+class BlobQuality:
+    """While active, pairs each blob box with the ground-truth box of the shown object (by frame seq)."""
+
+    def __init__(self, node) -> None:
+        self.rois = node.in_port("/demo/roi:i", Detections, strict=True, connect=["/blobExtractor/roi:o"])
+        self.gts = node.in_port("/demo/gt:i", GroundTruth, strict=True, connect=["/r1sim/gt:o"])
+        self.obj = ""
+        self.truth: dict[int, np.ndarray] = {}
+        self.blobs: dict[int, np.ndarray] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def watch(self, obj: str) -> None:
+        with self._lock:
+            self.obj, self.truth, self.blobs = obj, {}, {}
+
+    def ious(self) -> list[float]:
+        with self._lock:
+            pairs = [(self.blobs[s], self.truth[s]) for s in self.blobs if s in self.truth]
+        return [float(box_iou_np(b[None], t[None])[0, 0]) for b, t in pairs]
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            g = self.gts.read(timeout=0.05)
+            with self._lock:
+                if g is not None and g.camera == "head" and self.obj in g.labels:
+                    self.truth[g.image_seq] = g.boxes[g.labels.index(self.obj)]
+                while (r := self.rois.read(timeout=0)) is not None:
+                    if self.obj:
+                        self.blobs[r.image_seq] = r.boxes[0]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
 
 
-def run(group: int, seconds: float, keep: bool, manifest: str) -> int:
+def _status(client) -> dict:
+    reply = client.call("status")
+    return json.loads(reply[3:]) if reply.startswith("ok ") else {}
+
+
+def _say(manager, sentence: str) -> str:
+    print(f'  Teacher: "{sentence}"')
+    reply = manager.call(sentence)
+    print(f"  Robot:   {reply.removeprefix('ok ').removeprefix('fail ')}")
+    return reply
+
+
+def run(group: int, keep: bool, manifest: str, learn_timeout: float) -> int:
     launcher = Launcher(load_manifest(manifest), load_bus_config())
+    quality = None
     try:
         launcher.start()
         node = launcher.node
         sim = node.rpc_client("/sim/rpc", timeout=30)
+        manager = node.rpc_client("/manager/rpc", timeout=30)
+        detector = node.rpc_client("/detection/rpc", timeout=30)
         objects = [line.split()[0] for line in sim.call("objects").splitlines()[1:]
                    if line.split()[2:] == ["test", str(group)]]
-        print(f"\nDemo: the teacher shows the {len(objects)} objects of test group {group}; the robot tracks the "
-              "closest depth blob with its gaze and takes its box as automatic ground truth.\n")
-        print("gaze:", node.rpc_client("/gaze/rpc").call("track-blob"))
-        all_ious = []
-        for obj in objects:
-            print(f'Teacher: "have a look at this {obj.split("_")[0]}" (shows {obj}, mixed motion)')
-            reply = sim.call(f"scene handheld {obj} mixed")
-            if not reply.startswith("ok"):
-                print(f"  sim: {reply}")
+        if not objects:
+            print(f"error: test group {group} has no objects", file=sys.stderr)
+            return 1
+        spoken = {o: o.replace("_", " ") for o in objects}
+        quality = BlobQuality(node)
+        print(f"\nDemo: the teacher shows the {len(objects)} objects of test group {group} "
+              f"({', '.join(spoken.values())}) and the robot learns them.\n")
+        _say(manager, "forget all objects")
+        learned: dict[str, float] = {}
+        all_ious: list[float] = []
+        for k, obj in enumerate(objects):
+            print(f"\n[teach] the teacher holds the {spoken[obj]} (mixed motion)")
+            sim.call(f"scene handheld {obj} mixed {k}")
+            time.sleep(0.5)  # the head turns towards the object
+            quality.watch(obj)
+            t0 = time.monotonic()
+            if not _say(manager, f"have a look at this {spoken[obj]}").startswith("ok"):
                 continue
-            time.sleep(0.5)  # the head settles on the object
-            frames, n_blobs, ious = watch_object(node, obj, seconds)
+            while _status(manager).get("state") != "inference" and time.monotonic() - t0 < learn_timeout:
+                time.sleep(0.2)
+            took = time.monotonic() - t0
+            last = _status(manager).get("last_reply") or ""
+            print(f"  Robot:   {last.removeprefix('ok ').removeprefix('fail ')}")
+            record = next((r for r in reversed(_status(detector).get("learned", [])) if r["label"] == obj), None)
+            ious = quality.ious()
+            quality.watch("")
             all_ious += ious
             good = sum(i >= 0.7 for i in ious)
-            mean = f"{np.mean(ious):.2f}" if ious else "-"
-            print(f"  Robot: I see a blob in {n_blobs} of {frames} frames; mean IoU with the true box {mean}, "
-                  f"IoU >= 0.7 in {good}/{len(ious)}")
+            if record is not None and last.startswith("ok"):
+                learned[obj] = took
+                print(f"  ({took:.1f} s: {record['collect_s']:.1f} s collecting {record['frames']} frames with the "
+                      f"blob's box while extracting their features, then {record['train_s']:.1f} s to finish and "
+                      f"train; the blob box matched the true box, IoU >= 0.7, in {good}/{len(ious)} frames)")
+            else:
+                print(f"  (not learned after {took:.1f} s; detector: {_status(detector).get('last_error')})")
+        answers = {}
+        print("\n[test] each object is shown again, in a motion not used for teaching (3D rotation)")
+        for k, obj in enumerate(objects):
+            sim.call(f"scene handheld {obj} rotation3d {100 + k}")
+            time.sleep(2.0)  # fresh detections of the new view
+            print(f"\n  (the teacher holds the {spoken[obj]})")
+            reply = _say(manager, "what is this")
+            answers[obj] = reply == f"ok It is the {spoken[obj]}"
+        print("\nSummary")
+        for obj in objects:
+            t = f"learned in {learned[obj]:.1f} s" if obj in learned else "not learned"
+            print(f"  {spoken[obj]:<12} {t:<18} 'what is this': {'right' if answers.get(obj) else 'wrong'}")
+        print(f"  {len(learned)}/{len(objects)} objects learned, {sum(answers.values())}/{len(objects)} named right.")
         if all_ious:
             frac = float(np.mean(np.asarray(all_ious) >= 0.7))
-            print(f"\nOver all objects: {len(all_ious)} boxes, mean IoU {np.mean(all_ious):.3f}, "
-                  f"IoU >= 0.7 on {100 * frac:.1f}% of them.")
-        status = sim.call("status")
-        print("sim status:", status[:200] + ("..." if len(status) > 200 else ""))
+            print(f"  automatic boxes: {len(all_ious)} blob boxes, mean IoU {np.mean(all_ious):.2f} with the true "
+                  f"box, IoU >= 0.7 on {100 * frac:.0f}% of them.")
         if keep:
-            print("\nThe application keeps running; Ctrl-C stops it. Try: r1det rpc /sim/rpc")
-            launcher._stop.clear()
-            while not launcher._stop.wait(0.5):
-                launcher.watch_once()
-        return 0
+            print("\nThe application keeps running; Ctrl-C stops it. Try: r1det rpc /manager/rpc "
+                  "(then 'what is this', 'forget the ...', 'have a look at this ...'), "
+                  "r1det read /detection/dets:o, r1det rpc /sim/rpc (then 'scene handheld <object>').")
+            quality.close()
+            quality = None
+            launcher.watch()
+        return 0 if len(learned) == len(objects) else 1
     except RuntimeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     finally:
+        if quality is not None:
+            quality.close()
         launcher.stop()
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="r1det demo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--group", type=int, default=0, help="test group whose objects are shown (0-4)")
-    p.add_argument("--seconds", type=float, default=4.0, help="seconds each object is shown")
+    p.add_argument("--group", type=int, default=0, help="test group whose objects are taught (0-4)")
     p.add_argument("--keep", action="store_true", help="leave the application running afterwards")
     p.add_argument("--manifest", default="demo", help="application manifest (default: the shipped demo)")
+    p.add_argument("--learn-timeout", type=float, default=120.0, help="seconds allowed to learn one object")
     args = p.parse_args(argv)
-    return run(args.group, args.seconds, args.keep, args.manifest)
+    os.environ["R1DET_DATA"] = str(data_home() / "demo")  # the modules inherit it
+    return run(args.group, args.keep, args.manifest, args.learn_timeout)

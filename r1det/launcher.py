@@ -290,19 +290,23 @@ class Launcher:
                 self.router.wait()
             self.router = None
 
-    def run(self, duration: float | None = None) -> int:
-        """Start, watch until Ctrl-C / SIGTERM / ``duration`` seconds, stop. Returns an exit code."""
+    def watch(self, duration: float | None = None) -> None:
+        """Restart dead modules (see :meth:`watch_once`) until Ctrl-C / SIGTERM or ``duration`` seconds."""
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self._stop.set())
+        t_end = None if duration is None else time.monotonic() + duration
+        while not self._stop.wait(0.5):
+            self.watch_once()
+            if t_end is not None and time.monotonic() > t_end:
+                break
+
+    def run(self, duration: float | None = None) -> int:
+        """Start, watch until Ctrl-C / SIGTERM / ``duration`` seconds, stop. Returns an exit code."""
         code = 0
         try:
             self.start()
-            t_end = None if duration is None else time.monotonic() + duration
-            while not self._stop.wait(0.5):
-                self.watch_once()
-                if t_end is not None and time.monotonic() > t_end:
-                    break
+            self.watch(duration)
         except RuntimeError as e:
             self.say(f"error: {e}")
             code = 1

@@ -112,18 +112,29 @@ class OnlineDetector:
 
         An existing class is replaced: once the new frames are extracted, its model and all its data
         are forgotten (see ``forget``). Only this class is (re)trained; if training fails the class
-        is absent afterwards.
+        is absent afterwards. Equal to ``train_prepared(label, prepare(label, frames_with_boxes))``.
         """
+        return self.train_prepared(label, self.prepare(label, frames_with_boxes))
+
+    def prepare(self, label: str, frames_with_boxes: Sequence[tuple[np.ndarray, Any]]) -> list[Frame]:
+        """The slow half of ``train``: check and extract the frames (proposals and features), without
+        changing the detector, so a caller can extract while frames are still being collected."""
         label = _check_label(label)
         if len(frames_with_boxes) == 0:
             raise ValueError(f"train {label!r}: the frame list is empty; at least one (image, box) pair is expected")
         images = [_check_image(img, i) for i, (img, _) in enumerate(frames_with_boxes)]
         boxes = [_parse_boxes(b, f"frame {i}") for i, (_, b) in enumerate(frames_with_boxes)]
-        if sum(b.shape[0] for b in boxes) == 0:
+        return self._make_frames(images, boxes, [[label] * b.shape[0] for b in boxes], f"train:{label}")
+
+    def train_prepared(self, label: str, frames: Sequence[Frame]) -> ClassReport:
+        """The fast half of ``train``: replace the class ``label`` with one trained on frames from ``prepare``."""
+        label = _check_label(label)
+        if sum(len(f.gt_labels) for f in frames) == 0:
             raise ValueError(f"train {label!r}: no boxes in any frame; at least one box is expected")
-        new_frames = self._make_frames(images, boxes, [[label] * b.shape[0] for b in boxes], f"train:{label}")
+        if any(f.gt_labels and set(f.gt_labels) != {label} for f in frames):
+            raise ValueError(f"train {label!r}: the frames were prepared for another label")
         self.forget(label, missing_ok=True)  # extraction succeeded: now replace the old class
-        self.dataset.add(new_frames)
+        self.dataset.add(list(frames))
         try:
             return self._train_class(label, self.config.minibootstrap.n_batches)
         except Exception:

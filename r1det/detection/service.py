@@ -5,8 +5,8 @@ States (``status()["state"]``), as the manager expects (``r1det/manager/dialogue
 
 - ``inference`` (default): each new RGB frame is scored; the result goes to ``outputs.detections``.
 - ``train``: after ``train <label>``, blob boxes (``on_box``) are paired with the RGB frames of the same
-  ``seq`` (``on_image``) until ``train_frames`` samples, then the class is trained (replacing it if it
-  existed) on the worker thread, the model is saved as ``last`` and the state returns to ``inference``
+  ``seq`` (``on_image``) until ``train_frames`` samples; the worker extracts their features in batches
+  while collection goes on, then trains the class (replacing it if it existed), the model is saved as ``last`` and the state returns to ``inference``
   with ``last_trained = label``. ``train_timeout`` seconds without enough frames aborts the teaching.
 - ``refine``: after ``start refinement``, every scored frame is also offered for annotation
   (``outputs.refine``) and kept; annotations (``on_annotation``, by ``image_seq``) are stored; after
@@ -85,6 +85,9 @@ class Outputs:
 
 @dataclass
 class TrainRecord:
+    """One class taught: frames used, seconds collecting them (features are extracted meanwhile) and
+    seconds from the last frame to the trained class."""
+
     label: str
     frames: int
     collect_s: float
@@ -97,6 +100,7 @@ class _Job:
     label: str = ""
     samples: list = field(default_factory=list)
     started: float = 0.0
+    source: Collector | None = None  # the collector a train job comes from
 
 
 class DetectorService:
@@ -144,6 +148,8 @@ class DetectorService:
         self._collector: Collector | None = None
         self._collect_started = 0.0
         self._collect_s = 0.0
+        self._prepared: list = []  # extracted training frames of the class being collected
+        self._n_prepared = 0       # samples of the collector already extracted
         self._job: _Job | None = None
         self._latest: tuple[int, float, np.ndarray] | None = None
         self._refine_frames: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -195,7 +201,7 @@ class DetectorService:
             if c is None or not c.done:
                 return
             self._collector = None
-            self._job = _Job("train", c.label, list(c.samples), self.clock())
+            self._job = _Job("train", c.label, list(c.samples), self.clock(), source=c)
             self._collect_s = self.clock() - self._collect_started
             self._wake.notify_all()
 
@@ -205,6 +211,7 @@ class DetectorService:
         with self._lock:
             if self._collector is not None and self.clock() - self._collect_started > self.config.train_timeout:
                 c, self._collector = self._collector, None
+                self._prepared, self._n_prepared = [], 0
                 self.state = "inference"
                 self.last_error = (f"teaching {c.label} timed out after {self.config.train_timeout:g} s "
                                    f"with {c.count}/{c.target} frames")
@@ -217,13 +224,30 @@ class DetectorService:
                 latest, self._latest = self._latest, None
             if job is not None:
                 self._job = job  # stays visible (busy) until done
+            collector = self._collector
         if job is not None:
             self._run_job(job)
             return True
         if latest is not None:
             self._score(*latest)
             return True
+        if collector is not None:
+            return self._prepare_some(collector)
         return False
+
+    def _prepare_some(self, collector: Collector) -> bool:
+        """Extract the next batch of collected samples while collection goes on (the slow part of training)."""
+        step = self.detector.config.extract_batch_size
+        batch = collector.samples_from(self._n_prepared, step)
+        if len(batch) < step:
+            return False
+        with self._det_lock:
+            frames = self.detector.prepare(collector.label, batch)
+        with self._lock:
+            if self._collector is collector or (self._job is not None and self._job.source is collector):
+                self._prepared += frames
+                self._n_prepared += len(batch)
+        return True
 
     def _score(self, seq: int, stamp: float, image: np.ndarray) -> None:
         t0 = time.perf_counter()
@@ -251,7 +275,9 @@ class DetectorService:
         try:
             with self._det_lock:
                 if job.kind == "train":
-                    self.detector.train(job.label, job.samples)
+                    rest = self.detector.prepare(job.label, job.samples[self._n_prepared:]) \
+                        if len(job.samples) > self._n_prepared else []
+                    self.detector.train_prepared(job.label, self._prepared + rest)
                 elif job.kind == "refine":
                     if job.samples:
                         self.detector.refine(job.samples)
@@ -267,6 +293,7 @@ class DetectorService:
                 classes = self.detector.classes
         train_s = time.perf_counter() - t0
         with self._lock:
+            self._prepared, self._n_prepared = [], 0
             self._job = None
             self.state = "inference"
             self.last_error = error
@@ -336,6 +363,7 @@ class DetectorService:
             if self.state == "refine":
                 return "fail refining: stop refinement first"
             self._collector = Collector(label, self.config.train_frames, self._buffer, self.config.min_box_px)
+            self._prepared, self._n_prepared = [], 0
             self._collect_started = self.clock()
             self.state = "train"
         return f"ok collecting {self.config.train_frames} frames of {label}"

@@ -88,6 +88,11 @@ class Collector:
         with self._lock:
             return len(self.samples)
 
+    def samples_from(self, start: int, max_n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Up to ``max_n`` collected samples from index ``start`` (a copy of the list slice)."""
+        with self._lock:
+            return list(self.samples[start : start + max_n])
+
     def add_box(self, image_seq: int, box: np.ndarray) -> None:
         """A box (float [4] xyxy pixels) measured on frame ``image_seq``; paired now or when the frame comes."""
         box = np.asarray(box, np.float32).reshape(4)

@@ -197,3 +197,26 @@ def test_names_cannot_escape_the_data_dir(tmp_path):
     assert store.last() == {}  # a damaged pointer is ignored, not fatal
     store.set_last("model", "m")
     assert store.last() == {"model": "m"}
+
+
+def test_features_are_extracted_while_frames_are_still_collected(extractor, tmp_path):
+    svc, _ = make(extractor, tmp_path)
+    svc.command(["set", "train_frames", "16"])
+    assert svc.command(["train", "red"]).startswith("ok collecting 16 frames")
+    rng = np.random.default_rng(4)
+    calls = extractor.calls
+    for seq in range(8):
+        img, boxes = draw("red", rng)
+        svc.on_image(seq, time.time(), img)
+        svc.on_box(seq, boxes["red"])
+    assert svc.work(timeout=0.01)  # one batch of 8 extracted during collection
+    assert extractor.calls == calls + 1 and svc.status()["state"] == "train"
+    for seq in range(8, 16):
+        img, boxes = draw("red", rng)
+        svc.on_image(seq, time.time(), img)
+        svc.on_box(seq, boxes["red"])
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert extractor.calls == calls + 2  # the other 8 once collected; none extracted twice
+    assert svc.status()["learned"][0]["frames"] == 16
+    assert sum(f.source == "train:red" for f in svc.detector.dataset.frames) == 16
