@@ -405,6 +405,9 @@ class DetectorService:
             samples = [(img, pairs) for img, pairs in self._refine_samples.values()]
             self._refine_samples.clear()
             self._refine_frames.clear()
+            if not samples:
+                self.state = "inference"
+                return "ok refinement stopped: no annotated frames, the model is unchanged"
             self._job = _Job("refine", "", samples, self.clock())
             self._collect_s = 0.0
             self._wake.notify_all()

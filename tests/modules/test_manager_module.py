@@ -1,15 +1,13 @@
 """The manager as a real process, with the real simulator and gaze processes on loopback.
 
 Sentences over RPC and on ``/manager/cmd:i`` reach the gaze; what the robot says comes out on
-``/manager/speak:o``; a missing detector or explorer gives a clear ``fail`` at once. The detector module
-is built elsewhere: where the test needs one, its RPC port is served here by a few lines that follow the
-documented contract (r1det/manager/dialogue.py: ``train``, ``status`` JSON with ``state`` and
-``last_trained``), so the state changes are checked end to end over the bus.
+``/manager/speak:o``; a missing detector or explorer gives a clear ``fail`` at once; with the real
+blobber and detector processes, "have a look at this X" moves the manager through Supervised train and
+back once the detector has learned X.
 """
 from __future__ import annotations
 
 import json
-import threading
 
 import pytest
 
@@ -64,42 +62,34 @@ def test_sentences_reach_the_gaze_and_unknown_ones_get_the_list(app, node):
     assert status(manager)["sentences"] >= 1
 
 
-def test_missing_modules_fail_clearly_and_training_changes_state(app, node):
+def test_missing_modules_fail_clearly_and_training_changes_state(app, node, procs):
     manager, gaze = app
     reply = manager.call("have a look at this mug")
     assert reply.startswith("fail Sorry, the detector is not running (no RPC port /detection/rpc")
     assert status(manager)["state"] == "inference"
 
-    # the detector's RPC contract, served here (the detector module is built elsewhere)
-    calls: list[str] = []
-    det = {"state": "inference", "last_trained": ""}
-    lock = threading.Lock()
-
-    def detector(line: str) -> str:
-        with lock:
-            calls.append(line)
-            if line.startswith("train "):
-                det["state"] = "train"
-                return "ok training"
-            if line == "status":
-                return "ok " + json.dumps(det)
-            return "ok"
-    node.rpc_server("/detection/rpc", detector)
-
-    assert manager.call("Have a look at this mug 3.") == "ok Let me have a look at the mug 3"
-    assert status(manager)["state"] == "supervised_train" and status(manager)["training"] == "mug_3"
+    # the real detector, learning from the real blobber's boxes on the simulator's frames
+    procs.module("blobber", node=node)
+    procs.module("detector", "train_frames=45", name="detection", node=node, timeout=120)
+    for src, dst in (("/r1sim/head/depthImage:o", "/blobExtractor/depth:i"), ("/blobExtractor/roi:o", "/gaze/blob:i"),
+                     ("/r1sim/head/rgbImage:o", "/detection/img:i"), ("/blobExtractor/roi:o", "/detection/annotations:i"),
+                     ("/detection/dets:o", "/manager/dets:i")):
+        assert connect(node, src, dst)["ok"], (src, dst)
+    detector = node.rpc_client("/detection/rpc", timeout=15)
+    obj = "mug_10"  # a test object, shown in hand
+    assert node.rpc_client("/sim/rpc", timeout=30).call(f"scene handheld {obj} mixed").startswith("ok")
+    assert manager.call("Have a look at this mug 10.") == "ok Let me have a look at the mug 10"
+    assert status(manager)["state"] == "supervised_train" and status(manager)["training"] == obj
+    assert status(detector)["state"] == "train" and status(detector)["collecting"]["label"] == obj
     assert status(gaze)["mode"] == "track-blob"
-    assert manager.call("look around").startswith("fail I am learning the mug 3 now")
-    wait_until(lambda: calls.count("status") >= 2, 10, what="manager polls the detector")
-    with lock:
-        det.update(state="inference", last_trained="mug_3")
-    wait_until(lambda: status(manager)["state"] == "inference", 10, what="training finished")
-    assert status(manager)["last_reply"] == "ok Excellent, now I know the mug 3"
+    assert manager.call("look around").startswith("fail I am learning the mug 10 now")
+    wait_until(lambda: status(manager)["state"] == "inference", 90, 0.2, what="training finished")
+    assert status(manager)["last_reply"] == "ok Excellent, now I know the mug 10"
+    assert status(detector)["last_trained"] == obj and status(detector)["classes"] == [obj]
     assert status(gaze)["mode"] == "home"
-    assert "train mug_3" in calls
 
     # exploring needs the explorer too: it is absent, so the refinement is undone and the state stays
     reply = manager.call("explore the table")
     assert reply.startswith("fail Sorry, the explorer is not running (no RPC port /exploration/rpc")
-    assert calls[-2:] == ["start refinement", "stop refinement"]
+    assert status(detector)["state"] == "inference"  # "start refinement" was undone by "stop refinement"
     assert status(manager)["state"] == "inference"
