@@ -30,12 +30,20 @@ class BlobberConfig(ModuleConfig):
     min_area: int = BlobConfig.min_area
     max_area: int = BlobConfig.max_area
     open_px: int = BlobConfig.open_px
+    near_percentile: float = BlobConfig.near_percentile
+    seed_margin: float = BlobConfig.seed_margin
+    min_margin: float = BlobConfig.min_margin
+    depth_step: float = BlobConfig.depth_step
+    plateau_window: float = BlobConfig.plateau_window
+    plateau_growth: float = BlobConfig.plateau_growth
 
 
 class BlobberModule(Module):
     kind = "blobber"
     Config = BlobberConfig
-    COMMANDS = {"set <param> <value>": "change a blob parameter (near far depth_margin min_area max_area open_px)"}
+    COMMANDS = {"set <param> <value>": "change a blob parameter (near far depth_margin min_area max_area open_px "
+                                       "near_percentile seed_margin min_margin depth_step plateau_window "
+                                       "plateau_growth)"}
 
     def configure(self) -> None:
         cfg = self.config
