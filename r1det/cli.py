@@ -19,6 +19,7 @@ DELEGATED: dict[tuple[str, ...], str] = {
     ("sim", "snapshot"): "r1det.sim.commands:snapshot_main",
     ("bench", "sim"): "r1det.sim.bench:main",
     ("bench", "bus"): "r1det.bench.bus:main",
+    ("bench", "blobber"): "r1det.bench.blobber:main",
     ("bench", "detector"): "r1det.bench.detector:main",
     ("bench", "falkon"): "r1det.detection.bench_train:main",
     ("pretrain",): "r1det.detection.pretrain:main",
@@ -264,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL announces its optional modules at INFO
+    logging.getLogger("transitions").setLevel(logging.WARNING)  # one INFO line per callback of every transition
     delegated = _delegate(argv)
     if delegated is not None:
         return delegated
