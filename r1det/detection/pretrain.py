@@ -48,6 +48,9 @@ class PretrainConfig:
     frames: training frames (half hand-held, half table-top for "sim"); eval_frames: test-object frames per
         scene kind for the recall; stats_frames: frames whose RoI features give the normalisation statistics.
     lr: AdamW learning rate with ``warmup_iters`` linear warm-up then cosine decay to 5 %.
+    max_batches: training batches (the schedule is annealed over them; 0 = ``epochs`` full epochs). The
+        default 840 (1.12 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
+        and it fits, with rendering, in about an hour on 2 CPU cores; the shipped weights ran 840 batches.
     train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
         of the batch fraction and the time fraction, so the learning rate is annealed by the time the cap
         stops training (the metrics record how many batches ran); without one it is purely per batch.
@@ -63,6 +66,7 @@ class PretrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup_iters: int = 100
+    max_batches: int = 840
     train_minutes: float = 0.0
     recall_iou: float = 0.5
     recall_top_n: int = 300
@@ -73,8 +77,9 @@ class PretrainConfig:
             raise ValueError(f"data must be 'sim' or 'synthetic', got {self.data!r}")
         if min(self.frames, self.eval_frames, self.stats_frames, self.epochs, self.batch_size) <= 0:
             raise ValueError("frames, eval_frames, stats_frames, epochs and batch_size must be positive")
-        if not (self.lr > 0 and self.weight_decay >= 0 and self.warmup_iters >= 0 and self.train_minutes >= 0):
-            raise ValueError("expected lr > 0, weight_decay >= 0, warmup_iters >= 0, train_minutes >= 0")
+        if not (self.lr > 0 and self.weight_decay >= 0 and self.warmup_iters >= 0 and self.train_minutes >= 0
+                and self.max_batches >= 0):
+            raise ValueError("expected lr > 0, weight_decay >= 0, warmup_iters >= 0, train_minutes >= 0, max_batches >= 0")
 
     def data_key(self, what: str) -> str:
         """Short hash naming a cache of the frames this configuration renders for ``what``."""
@@ -178,6 +183,8 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     per_epoch = math.ceil(len(cache) / config.batch_size)
     total = per_epoch * config.epochs
+    if config.max_batches:
+        total = min(total, config.max_batches)
     gen = torch.Generator().manual_seed(config.seed)
     history: list[dict[str, float]] = []
     stage.train()
@@ -191,7 +198,7 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
         done = 0
         for b in range(per_epoch):
             elapsed = time.monotonic() - start
-            if elapsed > budget:
+            if elapsed > budget or it >= total:
                 break
             for group in opt.param_groups:
                 group["lr"] = config.lr * _lr_factor(it, total, config.warmup_iters, elapsed / budget)
@@ -213,6 +220,8 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
             bar.set_postfix(epoch=epoch + 1, loss=f"{float(loss.detach()):.3f}")
         if done:
             history.append({k: v / done for k, v in sums.items()} | {"epoch": epoch + 1, "batches": done})
+        if it >= total:
+            break
         if done < per_epoch:
             print(f"training stopped by the {config.train_minutes} min cap in epoch {epoch + 1} "
                   f"after {done}/{per_epoch} batches", file=sys.stderr)
@@ -310,8 +319,8 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
               "Without `--cache-dir` the frames are rendered and cached first (about 10 min on this machine);",
-              "`--train-minutes` only caps training time. The uncapped full schedule is plain `r1det pretrain`",
-              "(3000 frames, 3 epochs = 2250 batches).",
+              "`r1det pretrain` alone runs the same fixed schedule (3000 frames, 840 batches); `--train-minutes`",
+              "would add a wall-clock cap (not deterministic), `--max-batches 0 --epochs 3` the full 2250 batches.",
               "Measure recall only: `python -m r1det.detection.pretrain --eval-only` (renders the test frames",
               "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
@@ -327,8 +336,10 @@ def _boxes_text(b: dict[str, float]) -> str:
 def _cap_text(c: dict[str, Any], losses: list[dict[str, float]], frames: int) -> str:
     ran = sum(int(h["batches"]) for h in losses)
     planned = math.ceil(frames / c["batch_size"]) * c["epochs"]
+    if c.get("max_batches"):
+        planned = min(planned, c["max_batches"])
     if ran >= planned:
-        return f"all {planned} batches ran"
+        return f"all {planned} planned batches ran ({planned / max(1, math.ceil(frames / c['batch_size'])):.2f} epochs)"
     return (f"stopped by the --train-minutes {c['train_minutes']:g} cap after {ran} of {planned} batches "
             f"({ran / max(1, math.ceil(frames / c['batch_size'])):.2f} epochs); the learning rate was annealed "
             "against the cap's time, so the run ended at the schedule's final rate")
@@ -341,6 +352,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("models"), help="folder for weights, metrics and model card")
     p.add_argument("--frames", type=int, default=PretrainConfig.frames, help="training frames")
     p.add_argument("--epochs", type=int, default=PretrainConfig.epochs)
+    p.add_argument("--max-batches", type=int, default=PretrainConfig.max_batches,
+                   help="training batches, the schedule is annealed over them (0: --epochs full epochs)")
     p.add_argument("--eval-frames", type=int, default=PretrainConfig.eval_frames, help="test frames per scene kind")
     p.add_argument("--batch-size", type=int, default=PretrainConfig.batch_size)
     p.add_argument("--lr", type=float, default=PretrainConfig.lr)
@@ -443,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     torch.set_num_threads(args.threads)
     config = PretrainConfig(seed=args.seed, data=args.data, frames=args.frames, eval_frames=args.eval_frames,
-                            epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                            epochs=args.epochs, max_batches=args.max_batches, batch_size=args.batch_size, lr=args.lr,
                             train_minutes=args.train_minutes)
     torch.manual_seed(config.seed)
     pre_names, test_names, description = _split_names(config)

@@ -115,6 +115,19 @@ def test_training_lowers_the_loss(backbone):
     assert not stage.training
 
 
+def test_fixed_batch_budget_is_deterministic(backbone):
+    cache = build_cache(synthetic_frames(12, seed=3), backbone, 32)
+    config = PretrainConfig(data="synthetic", epochs=3, batch_size=4, warmup_iters=1, max_batches=5)
+    weights = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        stage = OfflineStage(synthetic_class_names())
+        history = train_stage(stage, cache, config)
+        assert [h["batches"] for h in history] == [3, 2]  # 5 batches: one epoch of 3, then 2
+        weights.append(stage.state_dict())
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
 def test_training_time_cap_stops_before_the_first_batch(backbone):
     cache = build_cache(synthetic_frames(4, seed=5), backbone, 32)
     stage = OfflineStage(synthetic_class_names())
