@@ -372,7 +372,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--baseline-evals", type=int, default=None, help="baseline evaluations within the budget")
     g.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
     g.add_argument("--test-proposals", type=int, default=None,
-                   help="RoIs per test image (default: the extractor's, 300)")
+                   help="RoIs per test image (default: the extractor's, 100)")
     return p
 
 

@@ -156,6 +156,8 @@ class OnlineDetectorConfig:
         extract_batch_size: images given to the extractor per call.
         storage_dtype: dtype of cached features ("float16" halves the dataset's memory; classifiers
             are always trained in float32).
+        score_dtype: dtype of the test-time kernel product of all classifiers ("auto": bfloat16 where the
+            CPU has bfloat16 matrix units, float32 otherwise; see ``stacked_scorer.py``).
     """
 
     minibootstrap: MinibootstrapConfig = field(default_factory=MinibootstrapConfig)
@@ -166,6 +168,7 @@ class OnlineDetectorConfig:
     refine_extra_batches: int = 5
     extract_batch_size: int = 8
     storage_dtype: str = "float16"
+    score_dtype: str = "auto"
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.score_threshold):
@@ -178,3 +181,5 @@ class OnlineDetectorConfig:
         _check_positive_int("extract_batch_size", self.extract_batch_size)
         if self.storage_dtype not in ("float16", "float32"):
             raise ValueError(f"storage_dtype is expected to be 'float16' or 'float32', got {self.storage_dtype!r}")
+        if self.score_dtype not in ("auto", "float32", "bfloat16"):
+            raise ValueError(f"score_dtype is expected to be 'auto', 'float32' or 'bfloat16', got {self.score_dtype!r}")

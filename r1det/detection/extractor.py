@@ -21,6 +21,7 @@ from r1det.detection.backbone import EfficientNetLite0Backbone, images_to_tensor
 from r1det.detection.feature_stats import PretrainNormalizer
 from r1det.detection.offline_stage import OfflineStage, padded_size
 from r1det.detection.offline_weights import load_stage
+from r1det.detection.precision import resolve_dtype
 
 WEIGHTS_FILENAME = "offline_stage.pt"
 MODES = ("train", "test")
@@ -42,14 +43,12 @@ def shipped_weights_path() -> Path:
     return path
 
 
-HEAD_DTYPES = ("auto", "float32", "bfloat16")
-
-
 @dataclass(frozen=True)
 class ExtractorConfig:
     """Feature extraction settings.
 
-    train_proposals / test_proposals: RoIs per image in each mode (500 / 300, the authors' values).
+    train_proposals / test_proposals: RoIs per image in each mode: 500 (the authors' value) / 100 (the
+        authors' 300 cost a third of the frame rate for no mAP on the benchmark: docs/online_detection.md).
     pre_nms_top_n: RPN proposals kept per pyramid level before NMS (the stage was trained with 2000;
         1000 halves the NMS work at 320x240 for the same proposals after NMS; see docs/online_detection.md).
     head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs them under CPU autocast, about 2-4x
@@ -60,7 +59,7 @@ class ExtractorConfig:
     """
 
     train_proposals: int = 500
-    test_proposals: int = 300
+    test_proposals: int = 100
     pre_nms_top_n: int = 1000
     head_dtype: str = "auto"
     batch_size: int = 8
@@ -68,15 +67,7 @@ class ExtractorConfig:
     def __post_init__(self) -> None:
         if min(self.train_proposals, self.test_proposals, self.batch_size, self.pre_nms_top_n) <= 0:
             raise ValueError("train_proposals, test_proposals, pre_nms_top_n and batch_size must be positive")
-        if self.head_dtype not in HEAD_DTYPES:
-            raise ValueError(f"head_dtype must be one of {HEAD_DTYPES}, got {self.head_dtype!r}")
-
-
-def cpu_has_bf16_matmul() -> bool:
-    """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX)."""
-    cpu = getattr(torch, "cpu", None)
-    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
-    return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
+        resolve_dtype(self.head_dtype)  # raises ValueError for an unknown name
 
 
 class FeatureExtractor:
@@ -98,7 +89,7 @@ class FeatureExtractor:
         self.stage = stage.eval()
         # the extractor always runs the RPN in eval mode (train mode only differs in how many it keeps)
         self.stage.rpn._pre_nms_top_n = {"training": config.pre_nms_top_n, "testing": config.pre_nms_top_n}
-        self.head_bf16 = config.head_dtype == "bfloat16" or (config.head_dtype == "auto" and cpu_has_bf16_matmul())
+        self.head_bf16 = resolve_dtype(config.head_dtype) == torch.bfloat16
         self.normalizer = normalizer
         self.backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
         self.config = config

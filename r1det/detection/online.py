@@ -28,6 +28,7 @@ from r1det.detection.dataset import DetectionDataset, Frame
 from r1det.detection.extractor_protocol import FeatureExtractor
 from r1det.detection.falkon import Falkon, GaussianKernel
 from r1det.detection.minibootstrap import Minibootstrap
+from r1det.detection.precision import resolve_dtype
 from r1det.detection.serialization import atomic_save, load_checked
 from r1det.detection.stacked_scorer import StackedScorer
 
@@ -284,7 +285,8 @@ class OnlineDetector:
         current = list(self._classifiers.values())
         if (self._scorer is None or len(current) != len(self._scorer_for)
                 or any(a is not b for a, b in zip(current, self._scorer_for))):
-            self._scorer, self._scorer_for = StackedScorer(current), current
+            dtype = resolve_dtype(self.config.score_dtype)
+            self._scorer, self._scorer_for = StackedScorer(current, dtype=dtype), current
         return self._scorer
 
     # -- persistence -----------------------------------------------------------------------------------

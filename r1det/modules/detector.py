@@ -41,7 +41,7 @@ class DetectorModuleConfig(ModuleConfig):
     weights: str = ""             # off-line stage weights; "" = the shipped ones
     threads: int = 2              # torch CPU threads
     max_rate: float = 15.0        # frames scored per second at most (0: every frame it can)
-    test_proposals: int = 300
+    test_proposals: int = 100     # RoIs scored per frame (ExtractorConfig.test_proposals)
     train_frames: int = 150
     train_timeout: float = 60.0
     min_box_px: float = 8.0

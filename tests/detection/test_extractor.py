@@ -27,7 +27,9 @@ def backbone() -> EfficientNetLite0Backbone:
 def extractor(backbone) -> FeatureExtractor:
     torch.manual_seed(0)
     stage = OfflineStage(["a", "b", "c"])
-    return FeatureExtractor(stage, PretrainNormalizer.from_stats(torch.zeros(stage.feature_dim), 5.0), backbone)
+    # float32 head: these tests compare features to 1e-5 (test_bfloat16_head_is_close covers bfloat16)
+    return FeatureExtractor(stage, PretrainNormalizer.from_stats(torch.zeros(stage.feature_dim), 5.0), backbone,
+                            ExtractorConfig(test_proposals=300, head_dtype="float32"))
 
 
 def frames(n: int, seed: int = 0, size=(240, 320)) -> list[np.ndarray]:
@@ -108,6 +110,18 @@ def test_extract_edge_cases(extractor):
         extractor.extract([np.zeros((10, 10, 3), np.float32)])
     with pytest.raises(ValueError):
         ExtractorConfig(test_proposals=0)
+
+
+def test_bfloat16_head_is_close_to_float32(extractor):
+    images = frames(2, seed=6)
+    low = FeatureExtractor(extractor.stage, extractor.normalizer, extractor.backbone,
+                           ExtractorConfig(test_proposals=300, head_dtype="bfloat16"))
+    assert low.head_bf16 and not extractor.head_bf16
+    for (p32, f32), (p16, f16) in zip(extractor.extract(images), low.extract(images)):
+        assert torch.equal(p32, p16)  # proposals do not depend on the head
+        assert f16.dtype == torch.float32 and (f16 - f32).norm() < 2e-2 * f32.norm()
+    with pytest.raises(ValueError, match="dtype"):
+        ExtractorConfig(head_dtype="float16")
 
 
 def test_normalizer_protocol(extractor):

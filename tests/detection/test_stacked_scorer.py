@@ -26,6 +26,15 @@ def test_stacked_scores_equal_per_class_predictions():
         torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
 
 
+def test_bfloat16_product_stays_close():
+    classifiers = [fitted(s, 60) for s in range(3)]
+    X = torch.randn(50, 16, generator=torch.Generator().manual_seed(2))
+    exact = StackedScorer(classifiers)(X)
+    low = StackedScorer(classifiers, dtype=torch.bfloat16)(X)
+    assert (low - exact).abs().max() < 0.05 * exact.abs().max()
+    assert not torch.equal(low, exact)  # it did run in bfloat16
+
+
 def test_stacked_scorer_rejects_what_it_cannot_stack():
     with pytest.raises(ValueError, match="at least one"):
         StackedScorer([])
@@ -35,3 +44,5 @@ def test_stacked_scorer_rejects_what_it_cannot_stack():
         StackedScorer([Falkon(GaussianKernel(3.0), 1e-3)])
     with pytest.raises(ValueError, match="outputs"):
         StackedScorer([fitted(0, 20, outputs=2)])
+    with pytest.raises(ValueError, match="dtype"):
+        StackedScorer([fitted(0, 20)], dtype=torch.float16)
