@@ -283,7 +283,8 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"({metrics['architecture']['neck_channels']} ch)",
         f"- RPN: anchors {metrics['architecture']['anchor_sizes']} px per level, ratios "
         f"{metrics['architecture']['aspect_ratios']}; pre-NMS {metrics['architecture']['pre_nms_top_n']} per level -> "
-        f"NMS {metrics['architecture']['nms_thresh']} -> 500 (train) / 300 (test)",
+        f"NMS {metrics['architecture']['nms_thresh']} -> 500 (train) / 300 (test); the on-line extractor "
+        "(ExtractorConfig) keeps 1000 per level before NMS and 500 (train) / 100 (test) after it",
         f"- MultiScaleRoIAlign 7x7 -> TwoMLPHead -> {metrics['architecture']['feature_dim']}-d features (fc7)",
         "",
         "## Training data (pre-training instances only; the 21 test instances are never shown)",
@@ -313,7 +314,7 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         lines.append(f"- {kind} test boxes: {_boxes_text(b)}")
     lines += ["", "## Intended use and limits",
               "- Input: RGB frames at about 320x240 (the anchors and the RoI level rule are set for objects of",
-              "  8-250 px). Output: up to 500 (train) / 300 (test) proposals per frame and their 1024-d fc7",
+              "  8-250 px). Output: up to 500 (train) / 100 (test) proposals per frame and their 1024-d fc7",
               "  features, normalised on-line with the statistics stored here (mean norm 20 after normalisation).",
               "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
