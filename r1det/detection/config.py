@@ -70,14 +70,17 @@ class FalkonConfig:
     Attributes:
         sigma: Gaussian kernel width, in units of the normalised features (their mean norm is 20).
         penalty: ridge penalty lambda.
-        n_centres: Nyström centres M (half positives, half negatives in the detector).
+        n_centres: Nyström centres M (half positives, half negatives in the detector). 500 instead of the
+            authors' 1500: on the detector benchmark (150 frames per object) it scored 0.849 / 0.892 mAP
+            (hand-held / table-top) against 0.846 / 0.886, trained a class in 0.40 s instead of 0.67 s and
+            costs a third at test time (docs/online_detection.md).
         max_iter: maximum conjugate-gradient iterations.
         options: solver numerics.
     """
 
     sigma: float = 15.0
     penalty: float = 1e-3
-    n_centres: int = 1500
+    n_centres: int = 500
     max_iter: int = 150
     options: FalkonOptions = field(default_factory=FalkonOptions)
 

@@ -50,7 +50,7 @@ class ExtractorConfig:
     train_proposals / test_proposals: RoIs per image in each mode: 500 (the authors' value) / 100 (the
         authors' 300 cost a third of the frame rate for no mAP on the benchmark: docs/online_detection.md).
     pre_nms_top_n: RPN proposals kept per pyramid level before NMS (the stage was trained with 2000;
-        1000 halves the NMS work at 320x240 for the same proposals after NMS; see docs/online_detection.md).
+        500 cuts the RPN's time from 31 to 8 ms at 320x240 for the same mAP; see docs/online_detection.md).
     head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs them under CPU autocast, about 2-4x
         faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
         "auto" picks it when the CPU has them, float32 otherwise. The same dtype serves training and test
@@ -60,7 +60,7 @@ class ExtractorConfig:
 
     train_proposals: int = 500
     test_proposals: int = 100
-    pre_nms_top_n: int = 1000
+    pre_nms_top_n: int = 500
     head_dtype: str = "auto"
     batch_size: int = 8
 

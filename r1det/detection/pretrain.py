@@ -284,7 +284,7 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"- RPN: anchors {metrics['architecture']['anchor_sizes']} px per level, ratios "
         f"{metrics['architecture']['aspect_ratios']}; pre-NMS {metrics['architecture']['pre_nms_top_n']} per level -> "
         f"NMS {metrics['architecture']['nms_thresh']} -> 500 (train) / 300 (test); the on-line extractor "
-        "(ExtractorConfig) keeps 1000 per level before NMS and 500 (train) / 100 (test) after it",
+        "(ExtractorConfig) keeps 500 per level before NMS and 500 (train) / 100 (test) after it",
         f"- MultiScaleRoIAlign 7x7 -> TwoMLPHead -> {metrics['architecture']['feature_dim']}-d features (fc7)",
         "",
         "## Training data (pre-training instances only; the 21 test instances are never shown)",
