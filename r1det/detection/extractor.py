@@ -55,6 +55,9 @@ class ExtractorConfig:
         faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
         "auto" picks it when the CPU has them, float32 otherwise. The same dtype serves training and test
         frames, so the classifiers see the features they are scored on.
+    fuse_backbone: run a copy of the frozen backbone with BatchNorm folded into the convolutions, in
+        channels_last layout (the same features to ~1e-6, a quarter faster on CPU; see
+        ``EfficientNetLite0Backbone.fused_for_inference``).
     batch_size: images per backbone batch.
     """
 
@@ -62,6 +65,7 @@ class ExtractorConfig:
     test_proposals: int = 100
     pre_nms_top_n: int = 500
     head_dtype: str = "auto"
+    fuse_backbone: bool = True
     batch_size: int = 8
 
     def __post_init__(self) -> None:
@@ -91,7 +95,8 @@ class FeatureExtractor:
         self.stage.rpn._pre_nms_top_n = {"training": config.pre_nms_top_n, "testing": config.pre_nms_top_n}
         self.head_bf16 = resolve_dtype(config.head_dtype) == torch.bfloat16
         self.normalizer = normalizer
-        self.backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
+        backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
+        self.backbone = backbone.fused_for_inference() if config.fuse_backbone else backbone
         self.config = config
 
     @classmethod
@@ -119,6 +124,8 @@ class FeatureExtractor:
         h, w = x.shape[-2:]
         ph, pw = padded_size(h, w, self.stage.config.size_divisible)
         x = F.pad(x, (0, pw - w, 0, ph - h))  # 0 = mid-grey after normalisation
+        if self.config.fuse_backbone:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.backbone(x), [(int(h), int(w))] * x.shape[0]
 
     @torch.no_grad()

@@ -93,3 +93,17 @@ def test_images_to_tensor_normalises_and_rejects_bad_input():
         images_to_tensor([np.zeros((4, 5, 3), np.uint8), np.zeros((5, 4, 3), np.uint8)])
     with pytest.raises(ValueError, match="levels"):
         EfficientNetLite0Backbone(levels=("s4",))
+
+
+def test_fused_copy_gives_the_same_features_without_batchnorm():
+    from torch import nn
+
+    backbone = EfficientNetLite0Backbone()
+    fused = backbone.fused_for_inference()
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fused.modules())
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in backbone.modules()) == 49  # the original is untouched
+    x = torch.randn(2, 3, 64, 96, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        ref, out = backbone(x), fused(x.contiguous(memory_format=torch.channels_last))
+    for level in ref:
+        assert (out[level] - ref[level]).norm() < 1e-4 * ref[level].norm()
