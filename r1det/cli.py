@@ -21,6 +21,7 @@ DELEGATED: dict[tuple[str, ...], str] = {
     ("bench", "bus"): "r1det.bench.bus:main",
     ("bench", "blobber"): "r1det.bench.blobber:main",
     ("bench", "detector"): "r1det.bench.detector:main",
+    ("bench", "ablation"): "r1det.bench.detector_ablation:main",
     ("bench", "falkon"): "r1det.detection.bench_train:main",
     ("pretrain",): "r1det.detection.pretrain:main",
     ("record",): "r1det.tools.recorder:record_main",
