@@ -283,9 +283,9 @@ class OnlineDetector:
 
     def _stacked_scorer(self) -> StackedScorer:
         current = list(self._classifiers.values())
-        if (self._scorer is None or len(current) != len(self._scorer_for)
+        dtype = resolve_dtype(self.config.score_dtype)
+        if (self._scorer is None or self._scorer.dtype != dtype or len(current) != len(self._scorer_for)
                 or any(a is not b for a, b in zip(current, self._scorer_for))):
-            dtype = resolve_dtype(self.config.score_dtype)
             self._scorer, self._scorer_for = StackedScorer(current, dtype=dtype), current
         return self._scorer
 

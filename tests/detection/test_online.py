@@ -193,6 +193,12 @@ def test_forget_and_replace(detector):
     detector.forget("red")
     assert detector.classes == ["blue"]
     assert "red" not in detector.predict(img).labels  # the scorer follows the classifiers
+    import dataclasses
+
+    for dtype in ("bfloat16", "float32"):  # and the configured dtype
+        detector.config = dataclasses.replace(detector.config, score_dtype=dtype)
+        detector.predict(img)
+        assert detector._scorer.dtype == getattr(torch, dtype)
     assert "red" not in detector.dataset.labels()
     assert all(f.source != "train:red" for f in detector.dataset.frames)
     with pytest.raises(ValueError, match="unknown class 'red'"):
