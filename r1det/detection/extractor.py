@@ -78,7 +78,8 @@ class FeatureExtractor:
     """Region proposals + RoI features of images.
 
     Args:
-        stage: trained neck + RPN + RoI head (eval mode is enforced).
+        stage: trained neck + RPN + RoI head (eval mode is enforced, and its RPN's pre-NMS count is set to
+            ``config.pre_nms_top_n``: the stage object is shared, not copied).
         normalizer: pre-training feature statistics.
         backbone: the frozen trunk; built from the packaged ImageNet weights when None.
     """
