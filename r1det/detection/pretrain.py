@@ -297,7 +297,7 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"- wall time: data + cache {metrics['timing_s']['data']:.0f} s"
         + (" (loaded from --cache-dir; rendering + caching 3000 frames took about 600 s)"
            if metrics['timing_s'].get('data_from_cache_dir') else "")
-        + f", training {metrics['timing_s']['train']:.0f} s on {metrics['machine']} (shared with other jobs)",
+        + f", training {metrics['timing_s']['train']:.0f} s on {metrics['machine']}",
         "",
         "## Losses per epoch",
         "| epoch | batches | objectness | rpn box | classifier | box reg |",
@@ -319,7 +319,7 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
-              "Without `--cache-dir` the frames are rendered and cached first (about 10 min on this machine);",
+              "Without `--cache-dir` the frames are rendered and cached first (about 2 min on this machine);",
               "`r1det pretrain` alone runs the same fixed schedule (3000 frames, 840 batches); `--train-minutes`",
               "would add a wall-clock cap (not deterministic), `--max-batches 0 --epochs 3` the full 2250 batches.",
               "Measure recall only: `python -m r1det.detection.pretrain --eval-only` (renders the test frames",
