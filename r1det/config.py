@@ -82,5 +82,15 @@ def load_section(path: str | Path | None, section: str) -> dict[str, Any]:
     return dict(data)
 
 
+def library_config(cls: type[T], source: Any) -> T:
+    """The ``cls`` dataclass built from the same-named fields of ``source``.
+
+    A module's config extends the library configs it wires (``class BlobberConfig(ModuleConfig,
+    BlobConfig)``), so each library setting is also a module setting (TOML section, ``--set``) without
+    being declared twice; this takes the library's slice back out for the library object.
+    """
+    return cls(**{f.name: getattr(source, f.name) for f in dataclasses.fields(cls) if f.init})
+
+
 def config_to_dict(cfg: Any) -> dict[str, Any]:
     return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}

@@ -42,6 +42,11 @@ class ModuleConfig:
     rpc: str = ""
 
     def __post_init__(self) -> None:
+        # cooperative: a module config that also extends a library config (see r1det.config.library_config)
+        # runs that config's checks too
+        parent = getattr(super(), "__post_init__", None)
+        if parent is not None:
+            parent()
         if self.period <= 0:
             raise ValueError(f"period must be positive, got {self.period}")
 

@@ -10,6 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+#: Names a matrix-product dtype option accepts (resolved by :func:`r1det.detection.precision.resolve_dtype`).
+DTYPE_CHOICES = ("auto", "float32", "bfloat16")
+
 __all__ = [
     "FalkonOptions",
     "FalkonConfig",
@@ -184,5 +187,5 @@ class OnlineDetectorConfig:
         _check_positive_int("extract_batch_size", self.extract_batch_size)
         if self.storage_dtype not in ("float16", "float32"):
             raise ValueError(f"storage_dtype is expected to be 'float16' or 'float32', got {self.storage_dtype!r}")
-        if self.score_dtype not in ("auto", "float32", "bfloat16"):
-            raise ValueError(f"score_dtype is expected to be 'auto', 'float32' or 'bfloat16', got {self.score_dtype!r}")
+        if self.score_dtype not in DTYPE_CHOICES:
+            raise ValueError(f"score_dtype is expected to be one of {DTYPE_CHOICES}, got {self.score_dtype!r}")

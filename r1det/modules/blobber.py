@@ -13,42 +13,30 @@ from typing import Any
 import numpy as np
 
 from r1det.bus import Detections, Image
-from r1det.config import build_config, config_to_dict
+from r1det.config import build_config, config_to_dict, library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.blob import BlobConfig, closest_blob
 
 
 @dataclass(frozen=True)
-class BlobberConfig(ModuleConfig):
+class BlobberConfig(ModuleConfig, BlobConfig):
+    """The module's ports, and every :class:`BlobConfig` setting (near, far, ...)."""
+
     name: str = "blobber"
     period: float = 0.1
     input: str = "/blobExtractor/depth:i"
     output: str = "/blobExtractor/roi:o"
-    near: float = BlobConfig.near
-    far: float = BlobConfig.far
-    depth_margin: float = BlobConfig.depth_margin
-    min_area: int = BlobConfig.min_area
-    max_area: int = BlobConfig.max_area
-    open_px: int = BlobConfig.open_px
-    near_percentile: float = BlobConfig.near_percentile
-    seed_margin: float = BlobConfig.seed_margin
-    min_margin: float = BlobConfig.min_margin
-    depth_step: float = BlobConfig.depth_step
-    plateau_window: float = BlobConfig.plateau_window
-    plateau_growth: float = BlobConfig.plateau_growth
 
 
 class BlobberModule(Module):
     kind = "blobber"
     Config = BlobberConfig
-    COMMANDS = {"set <param> <value>": "change a blob parameter (near far depth_margin min_area max_area open_px "
-                                       "near_percentile seed_margin min_margin depth_step plateau_window "
-                                       "plateau_growth)"}
+    COMMANDS = {"set <param> <value>": "change a blob parameter ("
+                                       + " ".join(f.name for f in dataclasses.fields(BlobConfig)) + ")"}
 
     def configure(self) -> None:
         cfg = self.config
-        self.blob_cfg = build_config(BlobConfig, {f.name: getattr(cfg, f.name) for f in dataclasses.fields(BlobConfig)
-                                                  if hasattr(cfg, f.name)})
+        self.blob_cfg = library_config(BlobConfig, cfg)
         self.frames = 0
         self.blobs = 0
         self.wrong_encoding = 0

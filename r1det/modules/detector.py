@@ -13,7 +13,6 @@ Behaviour, states and commands: :mod:`r1det.detection.service`. Models live in `
 """
 from __future__ import annotations
 
-import dataclasses
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -22,12 +21,16 @@ import numpy as np
 
 from r1det.bus import Annotation, Detections, Image
 from r1det.bus.config import data_home
-from r1det.config import build_config
+from r1det.config import library_config
+from r1det.detection.service import DetectorServiceConfig
 from r1det.module import Module, ModuleConfig
 
 
 @dataclass(frozen=True)
-class DetectorModuleConfig(ModuleConfig):
+class DetectorModuleConfig(ModuleConfig, DetectorServiceConfig):
+    """The module's ports and compute settings, and every :class:`DetectorServiceConfig` setting
+    (train_frames, train_timeout, autoload, ...)."""
+
     name: str = "detection"
     period: float = 0.1
     img: str = "/detection/img:i"
@@ -42,11 +45,6 @@ class DetectorModuleConfig(ModuleConfig):
     threads: int = 2              # torch CPU threads
     max_rate: float = 15.0        # frames scored per second at most (0: every frame it can)
     test_proposals: int = 100     # RoIs scored per frame (ExtractorConfig.test_proposals)
-    train_frames: int = 150
-    train_timeout: float = 60.0
-    min_box_px: float = 8.0
-    autoload: bool = True
-    autosave_dataset: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -64,7 +62,7 @@ class DetectorModule(Module):
 
         from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
         from r1det.detection.online import OnlineDetector
-        from r1det.detection.service import DetectorService, DetectorServiceConfig, Outputs
+        from r1det.detection.service import DetectorService, Outputs
         from r1det.detection.store import ModelStore
         from pathlib import Path
 
@@ -73,8 +71,7 @@ class DetectorModule(Module):
         extractor = FeatureExtractor.from_weights(Path(cfg.weights) if cfg.weights else None,
                                                   ExtractorConfig(test_proposals=cfg.test_proposals))
         root = Path(cfg.data_dir) if cfg.data_dir else data_home() / "detector"
-        scfg = build_config(DetectorServiceConfig, {f.name: getattr(cfg, f.name)
-                                                   for f in dataclasses.fields(DetectorServiceConfig) if hasattr(cfg, f.name)})
+        scfg = library_config(DetectorServiceConfig, cfg)
         self.dets_out = self.node.out_port(cfg.dets, Detections)
         self.drawn_out = self.node.out_port(cfg.drawn, Image)
         self.refine_img_out = self.node.out_port(cfg.refine_image, Image, strict=True)

@@ -16,7 +16,6 @@ The home pose is ``home = [pitch, yaw]`` (radians) or, when empty, the first hea
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import threading
 import time
@@ -25,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from r1det.bus import Detections, Joints
-from r1det.config import build_config
+from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.gaze import GazeConfig, HeadPose, box_centre, pick_box, scan_pose, servo_target
 
@@ -34,7 +33,9 @@ _HISTORY = 120  # head poses kept by frame seq (4 s at 30 fps): enough for the b
 
 
 @dataclass(frozen=True)
-class GazeModuleConfig(ModuleConfig):
+class GazeModuleConfig(ModuleConfig, GazeConfig):
+    """The module's ports and modes, and every :class:`GazeConfig` setting (camera, controller gains)."""
+
     name: str = "gaze"
     period: float = 0.05
     blob: str = "/gaze/blob:i"
@@ -47,15 +48,6 @@ class GazeModuleConfig(ModuleConfig):
     scan_period: float = 16.0                # look-around period, seconds
     scan_yaw_deg: float = 40.0               # look-around yaw amplitude, degrees
     scan_pitch_deg: float = 8.0              # look-around pitch amplitude, degrees
-    width: int = GazeConfig.width
-    height: int = GazeConfig.height
-    hfov_deg: float = GazeConfig.hfov_deg
-    fx: float = GazeConfig.fx
-    gain: float = GazeConfig.gain
-    dead_band_deg: float = GazeConfig.dead_band_deg
-    max_step_deg: float = GazeConfig.max_step_deg
-    pitch_limits_deg: tuple[float, float] = GazeConfig.pitch_limits_deg
-    yaw_limits_deg: tuple[float, float] = GazeConfig.yaw_limits_deg
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -80,7 +72,7 @@ class GazeModule(Module):
 
     def configure(self) -> None:
         cfg = self.config
-        self.gaze_cfg = build_config(GazeConfig, {f.name: getattr(cfg, f.name) for f in dataclasses.fields(GazeConfig)})
+        self.gaze_cfg = library_config(GazeConfig, cfg)
         self.home = HeadPose(*cfg.home) if cfg.home else None
         self._poses: OrderedDict[int, HeadPose] = OrderedDict()
         self._pose_lock = threading.Lock()

@@ -11,12 +11,11 @@ Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/m
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 from r1det.bus import Bottle, Detections, RpcError
-from r1det.config import build_config
+from r1det.config import library_config
 from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply, ServiceError
 from r1det.manager.grammar import Grammar
 from r1det.manager.machine import MachineSpec
@@ -26,7 +25,9 @@ _BUILTINS = ("help", "status", "quit")
 
 
 @dataclass(frozen=True)
-class ManagerModuleConfig(ModuleConfig):
+class ManagerModuleConfig(ModuleConfig, DialogueConfig):
+    """The module's ports and RPC peers, and every :class:`DialogueConfig` setting."""
+
     name: str = "manager"
     period: float = 0.1
     cmd: str = "/manager/cmd:i"
@@ -39,13 +40,6 @@ class ManagerModuleConfig(ModuleConfig):
     poll_timeout: float = 2.0       # seconds to wait for the detector's status while training
     grammar: str = ""               # grammar file ("": the shipped fsm/grammar.toml)
     machine: str = ""               # state-machine file ("": the shipped fsm/manager.toml)
-    width: int = DialogueConfig.width
-    height: int = DialogueConfig.height
-    centre_radius: float = DialogueConfig.centre_radius
-    max_age: float = DialogueConfig.max_age
-    poll_period: float = DialogueConfig.poll_period
-    max_poll_failures: int = DialogueConfig.max_poll_failures
-    train_timeout: float = DialogueConfig.train_timeout
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -85,7 +79,7 @@ class ManagerModule(Module):
 
     def configure(self) -> None:
         cfg = self.config
-        dcfg = build_config(DialogueConfig, {f.name: getattr(cfg, f.name) for f in dataclasses.fields(DialogueConfig)})
+        dcfg = library_config(DialogueConfig, cfg)
         self.grammar = Grammar.load(cfg.grammar or None)
         self.cmd_in = self.node.in_port(cfg.cmd, Bottle, strict=True)
         self.dets_in = self.node.in_port(cfg.dets, Detections)

@@ -78,3 +78,36 @@ def test_module_config_from_toml_and_overrides(tmp_path):
         parse_overrides(["novalue"])
     with pytest.raises(ValueError, match="no \\[blobber\\] table"):
         load_section(f, "blobber")
+
+
+@pytest.mark.parametrize("module_cls, library_cls, key, value", [
+    ("r1det.modules.blobber:BlobberConfig", "r1det.perception.blob:BlobConfig", "max_area", "12000"),
+    ("r1det.modules.gaze:GazeModuleConfig", "r1det.perception.gaze:GazeConfig", "gain", "0.3"),
+    ("r1det.modules.manager:ManagerModuleConfig", "r1det.manager.dialogue:DialogueConfig", "max_age", "1.5"),
+    ("r1det.modules.detector:DetectorModuleConfig", "r1det.detection.service:DetectorServiceConfig",
+     "train_frames", "90"),
+])
+def test_module_config_extends_its_library_config(module_cls, library_cls, key, value):
+    """Every library setting is a module setting (same default), reaches the library object through
+    ``library_config``, and is checked by the library's own rules when the module config is built."""
+    import dataclasses
+    import importlib
+
+    from r1det.config import library_config
+
+    def load(target):
+        mod, _, name = target.partition(":")
+        return getattr(importlib.import_module(mod), name)
+
+    module, library = load(module_cls), load(library_cls)
+    defaults = {f.name: f.default for f in dataclasses.fields(module)}
+    for f in dataclasses.fields(library):
+        assert defaults[f.name] == f.default, f.name
+    cfg = build_config(module, parse_overrides([f"{key}={value}", "period=0.2"]))
+    lib = library_config(library, cfg)
+    assert type(lib) is library and getattr(lib, key) == type(getattr(lib, key))(value)
+    assert cfg.period == 0.2
+    with pytest.raises(ValueError):                       # the library's check
+        build_config(module, {key: "-1"})
+    with pytest.raises(ValueError, match="period"):       # the module's check
+        build_config(module, {"period": "0"})

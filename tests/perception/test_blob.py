@@ -1,8 +1,6 @@
 """The closest depth blob (automatic in-hand ground truth): synthetic depth cases and real simulator frames."""
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -110,14 +108,6 @@ def test_plateau_cut_finds_the_first_gap():
 def test_config_validation(bad):
     with pytest.raises(ValueError):
         BlobConfig(**bad)
-
-
-def test_blobber_module_config_carries_every_blob_parameter():
-    from r1det.modules.blobber import BlobberConfig
-
-    fields = {f.name: f.default for f in dataclasses.fields(BlobberConfig)}
-    for f in dataclasses.fields(BlobConfig):
-        assert fields.get(f.name) == f.default, f.name
 
 
 # ----------------------------------------------------------------------------- simulator frames
