@@ -79,7 +79,7 @@ class DetectorBenchConfig:
     train_frames: int = 150
     heldout_frames: int = 50
     table_frames: int = 10
-    fps_frames: int = 60
+    fps_frames: int = 200
     steps_between: int = 4
     baseline_minutes: float = 30.0
     baseline_epochs: int = 0
@@ -101,7 +101,7 @@ class DetectorBenchConfig:
     @classmethod
     def quick(cls, **overrides: Any) -> "DetectorBenchConfig":
         """The ``--quick`` preset: 40 frames per object, 6 held-out, 4 views per table scene, 5-minute baseline."""
-        base = dict(train_frames=40, heldout_frames=6, table_frames=4, fps_frames=50, baseline_minutes=5.0,
+        base = dict(train_frames=40, heldout_frames=6, table_frames=4, fps_frames=100, baseline_minutes=5.0,
                     baseline_evals=9, eval_incremental=False)
         return cls(**{**base, **overrides})
 
@@ -226,29 +226,41 @@ def score_online(detector: OnlineDetector, frames: BenchFrames, dets_incremental
     }
 
 
-#: Frames of the inference set that are also timed through the extractor alone (its share of the time).
-EXTRACT_SHARE_FRAMES = 20
+#: Frames of the inference set also timed through the extractor alone (its share of the time).
+EXTRACT_SHARE_FRAMES = 40
 
 
 def inference_speed(detector: OnlineDetector, extractor: FeatureExtractor, images: list[np.ndarray]) -> dict[str, Any]:
-    """Frames per second of ``detector.predict`` with the real extractor, and the extractor's share."""
+    """Frames per second of ``detector.predict`` with the real extractor, and the extractor's share.
+
+    ``fps`` is frames over the whole loop's seconds (sustained throughput, hiccups of a shared VM
+    included); the median frame time is given beside it. The share is measured on the same frames with
+    ``predict`` and ``extract`` alternating frame by frame, so a drift of the machine's speed hits both.
+    """
     detector.extractor = extractor  # the real extractor again: image in, detections out
     for img in images[:3]:
         detector.predict(img)  # warm-up (allocator, thread pool)
-    t0 = time.perf_counter()
+    frame_s = []
     for img in tqdm(images, desc="inference fps", unit="frame", mininterval=2):
+        t0 = time.perf_counter()
         detector.predict(img)
-    seconds = time.perf_counter() - t0
-    n = len(images)
-    sub = images[:EXTRACT_SHARE_FRAMES]
-    t0 = time.perf_counter()  # the extractor alone on (some of) the same frames: the classifiers take the rest
-    for img in tqdm(sub, desc="inference, extractor only", unit="frame", mininterval=2):
+        frame_s.append(time.perf_counter() - t0)
+    predict_s, extract_s = [], []
+    for img in tqdm(images[:EXTRACT_SHARE_FRAMES], desc="inference, extractor share", unit="frame", mininterval=2):
+        t0 = time.perf_counter()
+        detector.predict(img)
+        t1 = time.perf_counter()
         extractor.extract([img], "test")
-    extract_per_frame = (time.perf_counter() - t0) / len(sub)
-    return {"fps": n / seconds, "frames": n, "seconds": seconds, "resolution": "320x240",
+        predict_s.append(t1 - t0)
+        extract_s.append(time.perf_counter() - t1)
+    seconds = float(np.sum(frame_s))
+    extract_median = float(np.median(extract_s))
+    return {"fps": len(images) / seconds, "frames": len(images), "seconds": seconds, "resolution": "320x240",
             "what": "OnlineDetector.predict(image) with the real extractor, all trained classes",
-            "extract_s_per_frame": extract_per_frame,
-            "classify_nms_refine_s_per_frame": max(0.0, seconds / n - extract_per_frame)}
+            "frame_ms_median": 1000 * float(np.median(frame_s)),
+            "frame_ms_p90": 1000 * float(np.percentile(frame_s, 90)),
+            "extract_s_per_frame": extract_median,
+            "classify_nms_refine_s_per_frame": max(0.0, float(np.median(predict_s)) - extract_median)}
 
 
 def run_baseline(extractor: FeatureExtractor, frames: BenchFrames, config: DetectorBenchConfig,

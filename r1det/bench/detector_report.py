@@ -77,7 +77,9 @@ def table_rows(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
         ("  A+B; every detection ranked", f"{on['table_map']:.3f}; {on['table_map_all_scores']:.3f}", "", ""),
         ("inference 320x240, end to end", f"{r['inference']['fps']:.1f} frames/s", f"≥ {TARGETS['fps']:g} frames/s",
          _pf(r["inference"]["fps"] >= TARGETS["fps"])),
-        ("  of which extractor / classifiers+NMS+RLS",
+        ("  frame time median / 90th percentile",
+         f"{r['inference']['frame_ms_median']:.0f} / {r['inference']['frame_ms_p90']:.0f} ms", "", ""),
+        ("  of which extractor / classifiers+NMS+RLS (medians)",
          f"{1000 * r['inference']['extract_s_per_frame']:.0f} / "
          f"{1000 * r['inference']['classify_nms_refine_s_per_frame']:.0f} ms/frame", "", ""),
         ("baseline best held-out mAP", f"{base['best_map']:.3f} in {base['train_s']:.0f} s", "", ""),

@@ -7,6 +7,7 @@ holds the pre-training statistics the on-line stage applies.
 
 from __future__ import annotations
 
+import copy
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -51,7 +52,7 @@ class ExtractorConfig:
         authors' 300 cost a third of the frame rate for no mAP on the benchmark: docs/online_detection.md).
     pre_nms_top_n: RPN proposals kept per pyramid level before NMS (the stage was trained with 2000;
         500 cuts the RPN's time from 31 to 8 ms at 320x240 for the same mAP; see docs/online_detection.md).
-    head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs them under CPU autocast, about 2-4x
+    head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs a bfloat16 copy of them, about 2-4x
         faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
         "auto" picks it when the CPU has them, float32 otherwise. The same dtype serves training and test
         frames, so the classifiers see the features they are scored on.
@@ -95,6 +96,10 @@ class FeatureExtractor:
         # the extractor always runs the RPN in eval mode (train mode only differs in how many it keeps)
         self.stage.rpn._pre_nms_top_n = {"training": config.pre_nms_top_n, "testing": config.pre_nms_top_n}
         self.head_bf16 = resolve_dtype(config.head_dtype) == torch.bfloat16
+        # fc6/fc7 cast to bfloat16 once, here. Autocast would cast them again on every call: its cast cache
+        # keeps only weights that require grad, and these are frozen (the 1024 x 6272 fc6 alone cost 5-10 ms
+        # of copying per frame). The copy is taken now: build the extractor after the stage is trained.
+        self.head = copy.deepcopy(stage.roi_heads.box_head).to(torch.bfloat16) if self.head_bf16 else None
         self.normalizer = normalizer
         backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
         self.backbone = backbone.fused_for_inference() if config.fuse_backbone else backbone
@@ -141,9 +146,8 @@ class FeatureExtractor:
         if boxes is not None:
             # the caller's boxes first, unchanged, as Faster R-CNN appends the ground truth to its proposals
             proposals = [torch.cat([b.to(p), p]) for b, p in zip(boxes, proposals)]
-        # RoIAlign stays float32 under autocast (torchvision casts it); fc6/fc7 run in bfloat16 if enabled
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.head_bf16):
-            features = self.stage.roi_features(feats, proposals, image_sizes)
+        # RoIAlign runs in float32; fc6/fc7 in bfloat16 if enabled (self.head)
+        features = self.stage.roi_features(feats, proposals, image_sizes, head=self.head)
         return [(p.float().contiguous(), f.float().contiguous()) for p, f in zip(proposals, features)]
 
     def extract(self, images: Sequence[np.ndarray], mode: str = "test",

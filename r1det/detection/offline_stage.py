@@ -132,10 +132,16 @@ class OfflineStage(nn.Module):
         return feats, proposals
 
     def roi_features(self, feats: "OrderedDict[str, Tensor]", proposals: list[Tensor],
-                     image_sizes: list[tuple[int, int]]) -> list[Tensor]:
-        """fc7 features per image: list of Tensor[R_i, feature_dim] for proposals[i] Tensor[R_i, 4]."""
+                     image_sizes: list[tuple[int, int]], head: nn.Module | None = None) -> list[Tensor]:
+        """fc7 features per image: list of Tensor[R_i, feature_dim] for proposals[i] Tensor[R_i, 4].
+
+        ``head``: a copy of ``roi_heads.box_head`` to run instead (e.g. cast to bfloat16; the pooled RoIs
+        are cast to its dtype, and the features come out in it).
+        """
         counts = [len(p) for p in proposals]
         if sum(counts) == 0:
             return [torch.zeros((0, self.feature_dim)) for _ in proposals]
-        pooled = self.roi_heads.box_roi_pool(feats, proposals, image_sizes)  # [sum R, C, 7, 7]
-        return list(self.roi_heads.box_head(pooled).split(counts))  # [sum R, D] -> per image
+        pooled = self.roi_heads.box_roi_pool(feats, proposals, image_sizes)  # [sum R, C, 7, 7] float32
+        head = self.roi_heads.box_head if head is None else head
+        pooled = pooled.to(next(head.parameters()).dtype)
+        return list(head(pooled).split(counts))  # [sum R, D] -> per image

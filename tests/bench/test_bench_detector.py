@@ -78,7 +78,10 @@ def test_tiny_run_writes_every_field_with_sane_values(weights, tmp_path, capsys)
     assert set(on["class_reports"]) == set(names)
     assert all(rep["n_positives"] == 5 and rep["n_negatives"] > 0 for rep in on["class_reports"].values())
 
-    assert r["inference"]["fps"] > 0 and r["inference"]["frames"] == 3
+    inf = r["inference"]
+    assert inf["fps"] > 0 and inf["frames"] == 3
+    assert 0 < inf["frame_ms_median"] <= inf["frame_ms_p90"]
+    assert 0 < 1000 * inf["extract_s_per_frame"] and inf["classify_nms_refine_s_per_frame"] >= 0
     b = r["baseline"]
     curve = b["curve"]
     assert curve and all(0.0 <= p["map"] <= 1.0 for p in curve)

@@ -96,14 +96,23 @@ def test_images_to_tensor_normalises_and_rejects_bad_input():
 
 
 def test_fused_copy_gives_the_same_features_without_batchnorm():
+    from efficientnet_lite_pytorch.utils import Conv2dDynamicSamePadding
     from torch import nn
 
     backbone = EfficientNetLite0Backbone()
     fused = backbone.fused_for_inference()
     assert not any(isinstance(m, nn.BatchNorm2d) for m in fused.modules())
-    assert sum(isinstance(m, nn.BatchNorm2d) for m in backbone.modules()) == 49  # the original is untouched
-    x = torch.randn(2, 3, 64, 96, generator=torch.Generator().manual_seed(0))
-    with torch.no_grad():
-        ref, out = backbone(x), fused(x.contiguous(memory_format=torch.channels_last))
-    for level in ref:
-        assert (out[level] - ref[level]).norm() < 1e-4 * ref[level].norm()
+    same_pad = [m for m in fused.modules() if isinstance(m, Conv2dDynamicSamePadding)]
+    assert same_pad and all(tuple(m.stride) == (2, 2) for m in same_pad)  # only the asymmetric ones are left
+    assert all(m.inplace for m in fused.modules() if isinstance(m, nn.ReLU6))
+    # the original is untouched
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in backbone.modules()) == 49
+    assert not any(m.inplace for m in backbone.modules() if isinstance(m, nn.ReLU6))
+    # odd sizes too: TF "same" padding is asymmetric there at stride 2, symmetric at stride 1
+    for shape in ((2, 3, 64, 96), (1, 3, 75, 101)):
+        x = torch.randn(*shape, generator=torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            ref, out = backbone(x), fused(x.contiguous(memory_format=torch.channels_last))
+        for level in ref:
+            assert out[level].shape == ref[level].shape
+            assert (out[level] - ref[level]).norm() < 1e-4 * ref[level].norm()

@@ -117,6 +117,9 @@ def test_bfloat16_head_is_close_to_float32(extractor):
     low = FeatureExtractor(extractor.stage, extractor.normalizer, extractor.backbone,
                            ExtractorConfig(test_proposals=300, head_dtype="bfloat16"))
     assert low.head_bf16 and not extractor.head_bf16
+    # a bfloat16 copy of fc6/fc7, made once; the shared stage keeps its float32 head
+    assert all(p.dtype == torch.bfloat16 for p in low.head.parameters())
+    assert all(p.dtype == torch.float32 for p in extractor.stage.roi_heads.box_head.parameters())
     for (p32, f32), (p16, f16) in zip(extractor.extract(images), low.extract(images)):
         assert torch.equal(p32, p16)  # proposals do not depend on the head
         assert f16.dtype == torch.float32 and (f16 - f32).norm() < 2e-2 * f32.norm()
