@@ -16,13 +16,18 @@ def sim(procs, node):
     return procs.module("sim", "rate=0", node=node, timeout=120)
 
 
-def read_frame(ports, timeout=10):
-    """One message from each port, all of the same seq (latest-only ports: retry until aligned)."""
-    for _ in range(50):
-        msgs = [p.read(timeout=timeout) for p in ports]
+def read_frame(readers, timeout=10):
+    """One message from each reader (``port.read``-like callables), all of the same seq.
+
+    The ports connect at slightly different moments and a strict queue may drop under load, so the
+    readers behind the newest seq read on until they reach it (or pass it, which raises the target)."""
+    msgs = [read(timeout=timeout) for read in readers]
+    for _ in range(500):
         assert all(m is not None for m in msgs)
-        if len({m.seq for m in msgs}) == 1:
+        newest = max(m.seq for m in msgs)
+        if all(m.seq == newest for m in msgs):
             return msgs
+        msgs = [m if m.seq == newest else read(timeout=timeout) for read, m in zip(readers, msgs)]
     raise AssertionError("ports never delivered the same seq")
 
 
@@ -31,17 +36,19 @@ def test_sim_streams_frames_with_matching_seq_and_stamp(sim, node):
     depth = node.in_port("/t/depth:i", Image, strict=True, connect=["/r1sim/head/depthImage:o"])
     gt = node.in_port("/t/gt:i", GroundTruth, strict=True, connect=["/r1sim/gt:o"])
     torso = node.in_port("/t/torso:i", Image, strict=True, connect=["/r1sim/torso/rgbImage:o"])
-    r, d, t = read_frame([rgb, depth, torso])
-    assert r.stamp == d.stamp == t.stamp
+
+    def head_gt(timeout):  # the port carries the head's and the torso's ground truth of each frame
+        while (g := gt.read(timeout=timeout)) is not None and g.camera != "head":
+            pass
+        return g
+
+    r, d, t, g = read_frame([rgb.read, depth.read, torso.read, head_gt])
+    assert r.stamp == d.stamp == t.stamp == g.stamp
     assert r.data.shape == (240, 320, 3) and d.data.shape == (240, 320) and d.encoding == "depth32f"
-    g = gt.read(timeout=10)
-    while g.seq < r.seq:
-        g = gt.read(timeout=10)
     assert g.image_seq == g.seq
-    head_gt = g if g.camera == "head" else gt.read(timeout=10)
-    assert head_gt.camera == "head" and len(head_gt.labels) == 1  # the default scene: one hand-held object
+    assert len(g.labels) == 1  # the default scene: one hand-held object
     # the held object is the closest thing: the median depth inside its box is nearer than the frame's
-    x1, y1, x2, y2 = head_gt.boxes[0].astype(int)
+    x1, y1, x2, y2 = g.boxes[0].astype(int)
     inside = d.data[y1:y2, x1:x2]
     assert np.median(inside[inside > 0]) < np.median(d.data[d.data > 0])
 
