@@ -51,10 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--proposals", type=_ints, default=[300, 100], help="test proposals per frame")
     p.add_argument("--pre-nms", type=_ints, default=[500], help="RPN pre-NMS proposals per level")
     p.add_argument("--kernel", default="float32,bfloat16", help="dtypes of the test-time kernel product")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--json", type=Path, default=Path("bench_ablation.json"))
     a = p.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(a.threads)
     sizes = {} if a.heldout_frames is None else {"heldout_frames": a.heldout_frames}
+    sizes["threads"] = a.threads
     config = DetectorBenchConfig.quick(**sizes) if a.quick else DetectorBenchConfig(**sizes)
     frames = render_frames(config)
     base = OnlineDetectorConfig()
