@@ -14,22 +14,15 @@ Behaviour, states and commands: :mod:`r1det.detection.service`. Models live in `
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-import torchvision.ops  # noqa: F401  (before anything that may import triton; see docs/online_detection.md)
 
 from r1det.bus import Annotation, Detections, Image
 from r1det.bus.config import data_home
 from r1det.config import library_config
-from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
-from r1det.detection.online import OnlineDetector
-from r1det.detection.service import DetectorService, DetectorServiceConfig, Outputs
-from r1det.detection.store import ModelStore
+from r1det.detection.service import DetectorServiceConfig
 from r1det.module import Module, ModuleConfig
 
 
@@ -64,6 +57,15 @@ class DetectorModule(Module):
     Config = DetectorModuleConfig
 
     def configure(self) -> None:
+        import torch
+        import torchvision.ops  # noqa: F401  (before anything that may import triton; see docs/online_detection.md)
+
+        from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
+        from r1det.detection.online import OnlineDetector
+        from r1det.detection.service import DetectorService, Outputs
+        from r1det.detection.store import ModelStore
+        from pathlib import Path
+
         cfg = self.config
         torch.set_num_threads(cfg.threads)
         extractor = FeatureExtractor.from_weights(Path(cfg.weights) if cfg.weights else None,
@@ -104,6 +106,8 @@ class DetectorModule(Module):
         self.service.on_annotation(msg.image_seq, msg.boxes, msg.labels, image)
 
     def _work_loop(self) -> None:
+        import time
+
         min_dt = 1.0 / self.config.max_rate if self.config.max_rate > 0 else 0.0
         while not self._stop.is_set():
             t0 = time.monotonic()
