@@ -46,10 +46,10 @@ from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, TableSpec, handheld_frames, table_frames
 from r1det.bench.detector_eval import predict_online, score, top1_breakdown
 from r1det.bench.detector_report import TARGETS, format_table, plot_report, speedup_verdict, table_rows
-from r1det.detection.config import OnlineDetectorConfig
-from r1det.detection.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
-from r1det.detection.online import OnlineDetector
-from r1det.detection.pretrain_data import LabelledFrame
+from r1det.detection.online.config import OnlineDetectorConfig
+from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
+from r1det.detection.online.detector import OnlineDetector
+from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult
 
 __all__ = ["DetectorBenchConfig", "BenchFrames", "render_frames", "learn_classes", "score_online",
@@ -276,7 +276,7 @@ def run_baseline(extractor: FeatureExtractor, frames: BenchFrames, config: Detec
 
     base = finetune(extractor.stage, frames.train, frames.heldout, frames.names, baseline_score, bcfg)
     return {
-        "model": "torchvision FasterRCNN (r1det.detection.faster_rcnn.build_faster_rcnn)",
+        "model": "torchvision FasterRCNN (r1det.bench.faster_rcnn.build_faster_rcnn)",
         "init": "backbone: EfficientNet-Lite0 ImageNet weights; neck, RPN and box head: the shipped off-line "
                 "stage; box predictor: new (random)",
         "trainable": f"EfficientNet-Lite0 blocks {bcfg.trainable_from}-15, neck, RPN, box head, box predictor "

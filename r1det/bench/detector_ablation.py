@@ -23,8 +23,8 @@ import torchvision.ops  # noqa: F401  (before the simulator; see r1det/bench/det
 from r1det.bench.detector import DetectorBenchConfig, learn_classes, render_frames
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_eval import predict_online, score
-from r1det.detection.config import OnlineDetectorConfig
-from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
+from r1det.detection.online.config import OnlineDetectorConfig
+from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
 
 
 class TopProposals:

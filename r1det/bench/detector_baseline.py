@@ -22,10 +22,10 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from r1det.detection.backbone import EfficientNetLite0Backbone
-from r1det.detection.faster_rcnn import build_faster_rcnn
-from r1det.detection.offline_stage import OfflineStage
-from r1det.detection.pretrain_data import LabelledFrame
+from r1det.detection.offline.backbone import EfficientNetLite0Backbone
+from r1det.bench.faster_rcnn import build_faster_rcnn
+from r1det.detection.offline.stage import OfflineStage
+from r1det.detection.pretrain.data import LabelledFrame
 
 __all__ = ["BaselineConfig", "CurvePoint", "BaselineResult", "PartlyTrainableTrunk", "finetune", "time_to_reach",
            "last_miss"]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from r1det.detection.pretrain_data import LabelledFrame, keep_valid_boxes
+from r1det.detection.pretrain.data import LabelledFrame, keep_valid_boxes
 
 __all__ = ["HandheldSpec", "TableSpec", "handheld_frames", "table_frames", "frames_per_motion"]
 

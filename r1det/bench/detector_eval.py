@@ -11,7 +11,7 @@ from collections.abc import Collection, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from r1det.detection.pretrain_data import LabelledFrame
+from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult, box_iou_np, evaluate_detections
 
 __all__ = ["Dets", "predict_online", "keep_labels", "score", "top1_breakdown"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from r1det.detection.config import DTYPE_CHOICES
+from r1det.detection.online.config import DTYPE_CHOICES
 
 
 def cpu_has_bf16_matmul() -> bool:

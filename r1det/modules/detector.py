@@ -8,7 +8,7 @@ one message without boxes, ``image_seq`` -1, whenever the classes change), ``/de
 frame with its detections drawn), ``/detection/refine/image:o`` and ``/detection/refine/predictions:o``
 (frames offered for annotation and the detector's guesses on them, in the refine state).
 
-Behaviour, states and commands: :mod:`r1det.detection.service`. Models live in ``data_dir`` (default
+Behaviour, states and commands: :mod:`r1det.detection.service.service`. Models live in ``data_dir`` (default
 ``$R1DET_DATA`` or ``$XDG_DATA_HOME/r1det``, under ``detector/``); the last model is reloaded at start.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from r1det.bus import Annotation, Detections, Image
 from r1det.bus.config import data_home
 from r1det.config import library_config
-from r1det.detection.service import DetectorServiceConfig
+from r1det.detection.service.service import DetectorServiceConfig
 from r1det.module import Module, ModuleConfig
 
 
@@ -60,10 +60,10 @@ class DetectorModule(Module):
         import torch
         import torchvision.ops  # noqa: F401  (before anything that may import triton; see docs/online_detection.md)
 
-        from r1det.detection.extractor import ExtractorConfig, FeatureExtractor
-        from r1det.detection.online import OnlineDetector
-        from r1det.detection.service import DetectorService, Outputs
-        from r1det.detection.store import ModelStore
+        from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
+        from r1det.detection.online.detector import OnlineDetector
+        from r1det.detection.service.service import DetectorService, Outputs
+        from r1det.detection.service.store import ModelStore
         from pathlib import Path
 
         cfg = self.config

@@ -16,7 +16,7 @@ from .layout import table_layout
 from .motion import MOTIONS, HandheldMotion
 from .objects import FLAT_CATEGORIES, HIDDEN_GROUP
 from .render import CameraRenderer
-from .teacher import HAND_RADIUS_M, SHOULDER, arm_ik
+from .human import HAND_RADIUS_M, SHOULDER, arm_ik
 from .world import HANDHELD_GROUP, TABLE_GROUP, TABLE_TOP_Z, build_world
 
 #: Geom group of the catalog objects shown in the current scene.

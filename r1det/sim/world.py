@@ -19,7 +19,7 @@ from .catalog import Catalog
 from .config import CAMERAS, JOINT_NAMES, SimConfig
 from .meshes import box
 from .objects import ObjectGeometry, add_object
-from .teacher import TEACHER_BODIES, add_teacher
+from .human import TEACHER_BODIES, add_teacher
 from .textures import put_text_fit
 
 HANDHELD_GROUP = 1

@@ -18,11 +18,11 @@ from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, frames_per_motion
 from r1det.bench.detector_eval import keep_labels, score, top1_breakdown
 from r1det.bench.detector_report import speedup_verdict
-from r1det.detection.extractor import FeatureExtractor
-from r1det.detection.feature_stats import PretrainNormalizer
-from r1det.detection.offline_stage import OfflineStage
-from r1det.detection.offline_weights import save_stage
-from r1det.detection.pretrain_data import LabelledFrame, synthetic_frames
+from r1det.detection.offline.extractor import FeatureExtractor
+from r1det.detection.offline.feature_stats import PretrainNormalizer
+from r1det.detection.offline.stage import OfflineStage
+from r1det.detection.offline.weights import save_stage
+from r1det.detection.pretrain.data import LabelledFrame, synthetic_frames
 
 torch.set_num_threads(2)
 

@@ -84,7 +84,7 @@ def test_module_config_from_toml_and_overrides(tmp_path):
     ("r1det.modules.blobber:BlobberConfig", "r1det.perception.blob:BlobConfig", "max_area", "12000"),
     ("r1det.modules.gaze:GazeModuleConfig", "r1det.perception.gaze:GazeConfig", "gain", "0.3"),
     ("r1det.modules.manager:ManagerModuleConfig", "r1det.manager.dialogue:DialogueConfig", "max_age", "1.5"),
-    ("r1det.modules.detector:DetectorModuleConfig", "r1det.detection.service:DetectorServiceConfig",
+    ("r1det.modules.detector:DetectorModuleConfig", "r1det.detection.service.service:DetectorServiceConfig",
      "train_frames", "90"),
 ])
 def test_module_config_extends_its_library_config(module_cls, library_cls, key, value):

@@ -2,7 +2,7 @@ import json
 
 import cv2
 
-from r1det.sim.bench import main as bench_main
+from r1det.bench.sim import main as bench_main
 from r1det.sim.commands import catalog_main, snapshot_main
 
 

@@ -1,0 +1,333 @@
+"""OnlineDetector end to end with a small real extractor (a test fixture, not product code).
+
+``PatchExtractor`` stands in for the off-line stage: its proposals are boxes jittered around the
+saturated colour patches drawn on grey synthetic images plus random boxes, and its features are a
+fixed random convolution of the image pooled with torchvision's ``roi_align``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from torchvision.ops import box_iou, roi_align
+
+from r1det.detection.online.config import FalkonConfig, MinibootstrapConfig, OnlineDetectorConfig
+from r1det.detection.offline.extractor_protocol import FeatureExtractor
+from r1det.detection.offline.normalization import FeatureNormalizer
+from r1det.detection.online.detector import Detections, OnlineDetector
+from r1det.eval.voc import evaluate_detections
+
+COLOURS = {"red": (220, 30, 30), "blue": (30, 40, 220), "green": (30, 200, 40)}
+SIZE = 96
+
+
+class PatchExtractor(torch.nn.Module):
+    """Test fixture implementing FeatureExtractor (see module docstring)."""
+
+    def __init__(self, pooled: int = 3, channels: int = 8, with_boxes_arg: bool = True) -> None:
+        super().__init__()
+        gen = torch.Generator().manual_seed(0)
+        self.conv = torch.nn.Conv2d(3, channels, 3, padding=1)
+        with torch.no_grad():
+            self.conv.weight.copy_(torch.randn(self.conv.weight.shape, generator=gen))
+            self.conv.bias.copy_(torch.randn(channels, generator=gen))
+        self.pooled = pooled
+        self.feature_dim = channels * pooled * pooled
+        self.normalizer: FeatureNormalizer | None = None
+        self.calls = 0
+        if not with_boxes_arg:  # an extractor that predates the protocol's `boxes` argument
+            self.extract = self._extract_no_boxes  # type: ignore[method-assign]
+
+    def proposals(self, image: np.ndarray, n_random: int) -> torch.Tensor:
+        rng = np.random.default_rng(int(image[::7, ::7].sum()) % (2**32))
+        sat = image.max(axis=2).astype(int) - image.min(axis=2).astype(int)
+        n, _, stats, _ = cv2.connectedComponentsWithStats((sat > 100).astype(np.uint8))
+        boxes = []
+        for x, y, w, h, area in stats[1:n]:
+            if area < 20:
+                continue
+            base = np.array([x, y, x + w, y + h], dtype=np.float32)
+            for _ in range(25):
+                boxes.append(base + rng.normal(0, 0.15 * max(w, h), 4))
+        xy = rng.uniform(0, SIZE - 20, (n_random, 2))
+        wh = rng.uniform(10, 40, (n_random, 2))
+        boxes += list(np.concatenate([xy, xy + wh], 1))
+        b = torch.tensor(np.array(boxes, dtype=np.float32)).reshape(-1, 4)
+        b[:, 0::2] = b[:, 0::2].clamp(0, image.shape[1])
+        b[:, 1::2] = b[:, 1::2].clamp(0, image.shape[0])
+        return b[(b[:, 2] - b[:, 0] > 2) & (b[:, 3] - b[:, 1] > 2)]
+
+    @torch.no_grad()
+    def extract(self, images, mode="test", boxes=None):
+        self.calls += 1
+        out = []
+        for i, image in enumerate(images):
+            props = self.proposals(image, 40 if mode == "train" else 30)
+            if boxes is not None:
+                props = torch.cat([boxes[i].float(), props])
+            fmap = torch.relu(self.conv(torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255))
+            feats = roi_align(fmap, [props], self.pooled, spatial_scale=1.0, sampling_ratio=2, aligned=True)
+            out.append((props, feats.flatten(1)))
+        return out
+
+    def _extract_no_boxes(self, images, mode="test"):
+        return PatchExtractor.extract(self, images, mode)
+
+
+def draw(colour: str | None, rng: np.random.Generator, others: tuple[str, ...] = ()):
+    """Grey noisy image with one patch of the colour (and patches of others); returns image and boxes."""
+    img = np.clip(rng.normal(110, 12, (SIZE, SIZE, 3)), 0, 255).astype(np.uint8)
+    boxes = {}
+    taken = []
+    for name in ([colour] if colour else []) + list(others):
+        for _ in range(50):
+            w, h = rng.integers(16, 30, 2)
+            x, y = rng.integers(0, SIZE - w), rng.integers(0, SIZE - h)
+            box = np.array([x, y, x + w, y + h], dtype=np.float32)
+            if all(box_iou(torch.from_numpy(box[None]), torch.from_numpy(t[None]))[0, 0] == 0 for t in taken):
+                break
+        taken.append(box)
+        img[y : y + h, x : x + w] = COLOURS[name]
+        boxes[name] = box
+    return img, boxes
+
+
+def frames(colour: str, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    return [(img, b[colour]) for img, b in (draw(colour, rng) for _ in range(n))]
+
+
+@pytest.fixture(scope="module")
+def extractor():
+    ext = PatchExtractor()
+    rng = np.random.default_rng(123)
+    imgs = [draw(c, rng)[0] for c in ("red", "blue", "green", None)]
+    ext.normalizer = FeatureNormalizer().fit(torch.cat([f for _, f in ext.extract(imgs, "train")]))
+    return ext
+
+
+CONFIG = OnlineDetectorConfig(
+    minibootstrap=MinibootstrapConfig(n_batches=3, batch_size=150, falkon=FalkonConfig(n_centres=200, max_iter=60)),
+    refine_extra_batches=1,
+)
+
+
+@pytest.fixture()
+def detector(extractor):
+    det = OnlineDetector(extractor, CONFIG)
+    det.train("red", frames("red", 10, seed=1))
+    det.train("blue", frames("blue", 10, seed=2))
+    return det
+
+
+def best(dets: Detections, label: str) -> tuple[float, torch.Tensor] | None:
+    idx = [i for i, name in enumerate(dets.labels) if name == label]
+    if not idx:
+        return None
+    i = max(idx, key=lambda k: float(dets.scores[k]))
+    return float(dets.scores[i]), dets.boxes[i]
+
+
+def test_extractor_fixture_satisfies_protocol(extractor):
+    assert isinstance(extractor, FeatureExtractor)
+
+
+def test_trains_and_detects_the_right_class(detector):
+    assert detector.classes == ["red", "blue"]
+    rng = np.random.default_rng(50)
+    for colour in ("red", "blue"):
+        img, boxes = draw(colour, rng)
+        dets = detector.predict(img)
+        assert dets.boxes.shape == (len(dets), 4) and dets.scores.shape == (len(dets),)
+        assert (dets.scores > 0).all() and (dets.scores[:-1] >= dets.scores[1:]).all()
+        top = best(dets, colour)
+        assert top is not None
+        assert box_iou(top[1][None], torch.tensor(boxes[colour])[None])[0, 0] > 0.5  # a VOC hit
+        other = best(dets, "blue" if colour == "red" else "red")
+        assert other is None or other[0] < top[0]
+
+
+def test_map_on_held_out_images(detector):
+    rng = np.random.default_rng(77)
+    dets, gts = [], []
+    for k in range(8):
+        img, boxes = draw("red" if k % 2 else "blue", rng, others=("green",))  # green: unknown clutter
+        d = detector.predict(img)
+        dets.append((d.boxes, d.scores, d.labels))
+        known = {n: b for n, b in boxes.items() if n != "green"}
+        gts.append((np.array(list(known.values())), list(known)))
+    assert evaluate_detections(dets, gts).map > 0.8
+
+
+def test_empty_cases(extractor, detector):
+    assert len(OnlineDetector(extractor, CONFIG).predict(draw("red", np.random.default_rng(0))[0])) == 0
+    plain = np.full((SIZE, SIZE, 3), 110, np.uint8)  # no patch: background proposals only
+    dets = detector.predict(plain)
+    assert len(dets) <= CONFIG.max_detections and len(dets.labels) == dets.boxes.shape[0]
+    d = Detections.empty()
+    assert d.boxes.shape == (0, 4) and d.scores.shape == (0,) and d.labels == []
+
+
+def test_max_detections_and_nms(extractor):
+    import dataclasses
+
+    det = OnlineDetector(extractor, dataclasses.replace(CONFIG, max_detections=1, score_threshold=-10.0))
+    det.train("red", frames("red", 6, seed=1))
+    assert len(det.predict(draw("red", np.random.default_rng(3))[0])) == 1
+    det = OnlineDetector(extractor, dataclasses.replace(CONFIG, score_threshold=-10.0))
+    det.train("red", frames("red", 6, seed=1))
+    img = draw("red", np.random.default_rng(3))[0]
+    d = det.predict(img)
+    n_proposals = extractor.extract([img], "test")[0][0].shape[0]
+    # every proposal passes the threshold; per-class NMS at 0.3 removes the overlapping ones
+    assert 1 < len(d) < n_proposals
+
+
+def test_forget_and_replace(detector):
+    img = draw("red", np.random.default_rng(21))[0]
+    assert "red" in detector.predict(img).labels  # builds the stacked scorer over both classes
+    detector.forget("red")
+    assert detector.classes == ["blue"]
+    assert "red" not in detector.predict(img).labels  # the scorer follows the classifiers
+    import dataclasses
+
+    for dtype in ("bfloat16", "float32"):  # and the configured dtype
+        detector.config = dataclasses.replace(detector.config, score_dtype=dtype)
+        detector.predict(img)
+        assert detector._scorer.dtype == getattr(torch, dtype)
+    assert "red" not in detector.dataset.labels()
+    assert all(f.source != "train:red" for f in detector.dataset.frames)
+    with pytest.raises(ValueError, match="unknown class 'red'"):
+        detector.forget("red")
+    detector.train("blue", frames("blue", 4, seed=9))  # replaces blue's data
+    assert sum(f.source == "train:blue" for f in detector.dataset.frames) == 4
+    detector.forget_all()
+    assert detector.classes == [] and len(detector.dataset) == 0
+
+
+def test_refine_retrains_only_touched_classes_without_re_extracting(detector):
+    red_before, blue_before = detector._classifiers["red"], detector._classifiers["blue"]
+    rng = np.random.default_rng(11)
+    samples = []
+    for _ in range(5):
+        img, boxes = draw("green", rng, others=("red",))
+        samples.append((img, [("green", boxes["green"]), ("red", boxes["red"])]))
+    samples.append((draw(None, rng)[0], []))  # a frame with nothing: negatives only
+    calls = detector.extractor.calls
+    reports = detector.refine(samples)
+    assert detector.extractor.calls == calls + 1  # 6 images, one batch of 8
+    assert [r.label for r in reports] == ["green", "red"]
+    assert reports[0].n_batches <= CONFIG.minibootstrap.n_batches + 1
+    assert detector.classes == ["red", "blue", "green"]  # a new label created a class
+    assert detector._classifiers["red"] is not red_before
+    assert detector._classifiers["blue"] is blue_before  # untouched
+    calls = detector.extractor.calls
+    detector.retrain(["blue"])
+    assert detector.extractor.calls == calls  # cached features: no extraction
+    assert detector._classifiers["blue"] is not blue_before
+    img, boxes = draw("green", rng)
+    top = best(detector.predict(img), "green")
+    assert top is not None and box_iou(top[1][None], torch.tensor(boxes["green"])[None])[0, 0] > 0.5
+
+
+def test_save_and_load_model_and_dataset(detector, extractor, tmp_path):
+    img = draw("red", np.random.default_rng(5))[0]
+    before = detector.predict(img)
+    detector.save_model(tmp_path / "m" / "model.pt")
+    detector.save_dataset(tmp_path / "m" / "data.pt")
+    assert sorted(os.listdir(tmp_path / "m")) == ["data.pt", "model.pt"]  # no temporary left
+    other = OnlineDetector(extractor, CONFIG)
+    other.load_model(tmp_path / "m" / "model.pt")
+    assert other.classes == ["red", "blue"]
+    after = other.predict(img)
+    torch.testing.assert_close(after.boxes, before.boxes)
+    torch.testing.assert_close(after.scores, before.scores)
+    assert after.labels == before.labels
+    other.load_dataset(tmp_path / "m" / "data.pt")
+    assert len(other.dataset) == len(detector.dataset) and other.dataset.labels() == ["red", "blue"]
+    torch.testing.assert_close(other.dataset.positives("red"), detector.dataset.positives("red"))
+    reports = other.retrain()
+    assert [r.label for r in reports] == ["red", "blue"]
+
+
+def test_load_errors(detector, extractor, tmp_path):
+    path = tmp_path / "model.pt"
+    detector.save_model(path)
+    other = OnlineDetector(extractor, CONFIG)
+    with pytest.raises(FileNotFoundError):
+        other.load_model(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file at all")
+    with pytest.raises(ValueError, match="corrupted"):
+        other.load_model(tmp_path / "junk.pt")
+    data = path.read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="corrupted"):
+        other.load_model(tmp_path / "cut.pt")
+    payload = torch.load(path, weights_only=True)
+    torch.save({**payload, "version": 99}, tmp_path / "v99.pt")
+    with pytest.raises(ValueError, match="version 99"):
+        other.load_model(tmp_path / "v99.pt")
+    with pytest.raises(ValueError, match="not a r1det-dataset"):
+        other.load_dataset(path)
+    small = OnlineDetector(PatchExtractor(channels=4), CONFIG)
+    with pytest.raises(ValueError, match="dimension 72"):
+        small.load_model(path)
+    assert other.classes == []  # failed loads changed nothing
+
+
+def test_input_errors(extractor, detector):
+    det = OnlineDetector(extractor, CONFIG)
+    img = draw("red", np.random.default_rng(0))[0]
+    with pytest.raises(ValueError, match="frame list is empty"):
+        det.train("red", [])
+    with pytest.raises(ValueError, match="uint8"):
+        det.train("red", [(img.astype(np.float32), [1, 2, 3, 4])])
+    with pytest.raises(ValueError, match="x2 > x1"):
+        det.train("red", [(img, [10, 10, 5, 20])])
+    with pytest.raises(ValueError, match=r"\[4\] or \[G, 4\]"):
+        det.train("red", [(img, [1, 2, 3])])
+    with pytest.raises(ValueError, match="no boxes"):
+        det.train("red", [(img, np.zeros((0, 4)))])
+    with pytest.raises(ValueError, match="non-empty string"):
+        det.train("", [(img, [1, 2, 30, 40])])
+    with pytest.raises(ValueError, match="sample list is empty"):
+        det.refine([])
+    with pytest.raises(ValueError, match="unknown class"):
+        detector.retrain(["nope"])
+    with pytest.raises(ValueError, match="FeatureExtractor"):
+        OnlineDetector(object())  # type: ignore[arg-type]
+
+
+def test_extractor_without_boxes_argument_still_trains():
+    ext = PatchExtractor(with_boxes_arg=False)
+    det = OnlineDetector(ext, CONFIG)
+    det.train("red", frames("red", 8, seed=1))
+    img, boxes = draw("red", np.random.default_rng(8))
+    top = best(det.predict(img), "red")
+    assert top is not None and box_iou(top[1][None], torch.tensor(boxes["red"])[None])[0, 0] > 0.5
+
+
+class CachingExtractor:
+    """Test fixture: returns the same tensors for the same image, as a caching extractor would."""
+
+    def __init__(self, inner: PatchExtractor) -> None:
+        self.inner, self.feature_dim, self.normalizer = inner, inner.feature_dim, inner.normalizer
+        self.cache: dict[int, list] = {}
+
+    def extract(self, images, mode="test", boxes=None):
+        if boxes is not None:
+            return self.inner.extract(images, mode, boxes)
+        return [self.cache.setdefault(id(img), self.inner.extract([img], mode)[0]) for img in images]
+
+
+def test_predict_does_not_modify_the_extractors_tensors(extractor):
+    det = OnlineDetector(CachingExtractor(extractor), CONFIG)
+    det.train("red", frames("red", 6, seed=1))
+    img = draw("red", np.random.default_rng(4))[0]
+    first, second = det.predict(img), det.predict(img)
+    assert len(first) > 0 and first.labels == second.labels
+    torch.testing.assert_close(first.scores, second.scores)

@@ -1,0 +1,222 @@
+"""The detector's behaviour (states, teaching by blob boxes paired by seq, commands, files) without Zenoh."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from r1det.detection.online.detector import OnlineDetector
+from r1det.detection.service.service import DetectorService, DetectorServiceConfig, Outputs
+from r1det.detection.service.store import ModelStore, check_name
+from r1det.detection.service.teaching import Collector, FrameBuffer
+from r1det.module import Module
+from tests.detection.online.test_online_detector import CONFIG, FeatureNormalizer, PatchExtractor, draw
+
+
+@pytest.fixture(scope="module")
+def extractor():
+    ext = PatchExtractor()
+    rng = np.random.default_rng(123)
+    ext.normalizer = FeatureNormalizer().fit(torch.cat([f for _, f in ext.extract(
+        [draw(c, rng)[0] for c in ("red", "blue", "green", None)], "train")]))
+    return ext
+
+
+class Recorder(Outputs):
+    def __init__(self) -> None:
+        super().__init__(detections=self.on_dets, drawn=self.on_drawn, refine=self.on_refine)
+        self.dets, self.pictures, self.refined = [], [], []
+
+    def on_dets(self, seq, stamp, dets, classes):
+        self.dets.append((seq, list(dets.labels), list(classes)))
+
+    def on_drawn(self, seq, stamp, rgb):
+        self.pictures.append(rgb)
+
+    def on_refine(self, seq, stamp, rgb, dets):
+        self.refined.append(seq)
+
+
+def make(extractor, tmp_path, **cfg):
+    out = Recorder()
+    svc = DetectorService(OnlineDetector(extractor, CONFIG), ModelStore(tmp_path / "data"),
+                          DetectorServiceConfig(train_frames=8, min_box_px=4, **cfg), out)
+    return svc, out
+
+
+def teach(svc, colour: str, seed: int, start_seq: int, late_boxes: bool = False) -> None:
+    """Frames and blob boxes as two ports would deliver them (boxes after or before their frame)."""
+    rng = np.random.default_rng(seed)
+    assert svc.command(["train", colour]).startswith("ok collecting 8 frames")
+    assert svc.status()["state"] == "train"
+    for k in range(12):
+        img, boxes = draw(colour, rng)
+        seq = start_seq + k
+        if late_boxes:
+            svc.on_box(seq, boxes[colour])  # the box arrives before its frame
+            svc.on_image(seq, time.time(), img)
+        else:
+            svc.on_image(seq, time.time(), img)
+            svc.on_box(seq, boxes[colour])
+    svc.on_box(start_seq + 500, np.array([1, 1, 20, 20]))  # a box whose frame never came: not used
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+
+
+def test_teach_by_seq_then_detect_forget_and_reload(extractor, tmp_path):
+    svc, out = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    teach(svc, "blue", 2, 100, late_boxes=True)
+    st = svc.status()
+    assert st["state"] == "inference" and st["last_trained"] == "blue" and st["classes"] == ["red", "blue"]
+    assert [r["label"] for r in st["learned"]] == ["red", "blue"] and st["learned"][0]["frames"] == 8
+    assert out.dets[-1] == (-1, [], ["red", "blue"])  # the class change is announced
+    img, _ = draw("red", np.random.default_rng(50))
+    svc.on_image(1000, time.time(), img)
+    assert svc.work()
+    seq, labels, classes = out.dets[-1]
+    assert seq == 1000 and labels and labels[0] == "red" and classes == ["red", "blue"]
+    assert out.pictures[-1].shape == img.shape and not np.array_equal(out.pictures[-1], img)  # boxes drawn
+    # the model is saved as "last" after each change, and a new service reloads it
+    assert ModelStore(tmp_path / "data").last() == {"model": "last"}
+    again, _ = make(extractor, tmp_path)
+    assert again.status()["classes"] == ["red", "blue"]
+    assert svc.command(["forget", "red"]) == "ok forgot red"
+    assert svc.command(["forget", "red"]).startswith("fail unknown class 'red'")
+    assert make(extractor, tmp_path)[0].status()["classes"] == ["blue"]
+    assert svc.command(["list", "classes"]) == "ok blue"
+    assert svc.command(["forget", "all"]) == "ok forgot everything"
+    assert svc.command(["list", "classes"]) == "ok (no classes)"
+
+
+def test_commands_validate_and_refuse_when_busy(extractor, tmp_path):
+    svc, _ = make(extractor, tmp_path, train_timeout=0.3)
+    assert svc.command(["train"]) == "fail usage: train <label>"
+    assert svc.command(["train", "../mug"]).startswith("fail invalid label")
+    assert svc.command(["save", "model", "../../etc/x"]).startswith("fail invalid name")
+    assert svc.command(["load", "model", "nothing"]).startswith("fail no model named 'nothing'")
+    assert svc.command(["load", "thing", "x"]).startswith("fail usage: load model <name>")
+    assert svc.command(["stop", "refinement"]) == "fail I am not refining now"
+    assert svc.command(["start", "refinement"]).startswith("fail no class to refine")
+    assert svc.command(["set", "nms_iou", "0.4"]) == "ok nms_iou = 0.4" and svc.detector.config.nms_iou == 0.4
+    assert svc.command(["set", "train_frames", "20"]) == "ok train_frames = 20"
+    assert svc.command(["set", "train_frames", "2.5"]).startswith("fail train_frames")
+    assert svc.command(["set", "colour", "1"]).startswith("fail unknown parameter 'colour'")
+    assert svc.command(["dance"]) is None  # the module runtime answers unknown commands
+    assert svc.command(["train", "mug"]).startswith("ok")
+    assert svc.command(["forget", "all"]).startswith("fail busy: learning mug")
+    assert svc.command(["train", "cup"]).startswith("fail busy")
+    time.sleep(0.35)
+    svc.work(timeout=0.01)  # no blob came: the teaching times out
+    st = svc.status()
+    assert st["state"] == "inference" and "timed out" in st["last_error"] and st["classes"] == []
+
+
+def test_save_load_and_refinement_round(extractor, tmp_path):
+    svc, out = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    assert svc.command(["save", "dataset", "session1"]).startswith("ok saved dataset session1")
+    assert svc.command(["save", "model", "m1"]).startswith("ok saved model m1")
+    assert svc.command(["list", "models"]) == "ok models: last, m1; datasets: session1"
+    assert svc.command(["start", "refinement"]).startswith("ok refining")
+    assert svc.status()["state"] == "refine"
+    rng = np.random.default_rng(7)
+    for seq in range(200, 206):
+        img, boxes = draw("green", rng, others=("red",))
+        svc.on_image(seq, time.time(), img)
+        assert svc.work()
+        assert out.refined[-1] == seq  # offered for annotation
+        assert svc.on_annotation(seq, np.stack([boxes["green"], boxes["red"]]), ["green", "red"])
+    assert not svc.on_annotation(999, np.zeros((1, 4)), ["green"])  # a frame never offered
+    assert svc.command(["stop", "refinement"]) == "ok updating the model with 6 annotated frames"
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert svc.status()["classes"] == ["red", "green"]  # an annotator's new label made a class
+    # load the earlier dataset: every class is retrained from it (only red)
+    assert svc.command(["load", "dataset", "session1"]).startswith("ok loaded dataset session1")
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert svc.command(["load", "model", "m1"]) == "ok loaded model m1: 1 classes"
+
+
+def test_worker_thread_and_rpc_run_concurrently(extractor, tmp_path):
+    """Commands are answered while the worker scores frames on its own thread."""
+    svc, out = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    stop = threading.Event()
+    worker = threading.Thread(target=lambda: [svc.work(0.05) for _ in iter(stop.is_set, True)])
+    worker.start()
+    try:
+        rng = np.random.default_rng(3)
+        for seq in range(300, 320):
+            svc.on_image(seq, time.time(), draw("red", rng)[0])
+            assert json.loads(json.dumps(svc.status()))["state"] == "inference"
+            time.sleep(0.01)
+        deadline = time.time() + 10
+        while svc.status()["frames_scored"] < 3 and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        stop.set()
+        worker.join(5)
+    assert svc.status()["frames_scored"] >= 3
+
+
+def test_collector_pairs_by_seq_and_refuses_bad_boxes():
+    buf = FrameBuffer(capacity=3)
+    img = np.zeros((40, 60, 3), np.uint8)
+    c = Collector("x", target=2, buffer=buf, min_side=4)
+    c.add_box(1, np.array([0, 0, 2, 2]))  # too small
+    c.add_box(2, np.array([np.nan, 0, 10, 10]))  # not finite
+    assert c.refused == 2
+    c.add_box(5, np.array([50, 10, 90, 30]))  # before its frame; clipped to the image when paired
+    buf.put(5, img)
+    c.add_image(5, img)
+    assert c.count == 1 and c.samples[0][1].tolist() == [50, 10, 60, 30]
+    c.add_box(5, np.array([0, 0, 10, 10]))  # the same frame twice: ignored
+    assert c.count == 1
+    for seq in (6, 7, 8):
+        buf.put(seq, img)
+    assert buf.get(5) is None and len(buf) == 3  # evicted
+    c.add_box(8, np.array([0, 0, 10, 10]))
+    assert c.done and c.count == 2
+
+
+def test_names_cannot_escape_the_data_dir(tmp_path):
+    for bad in ("", "../x", "a/b", ".hidden", "a..b", "x" * 65, "sp ace"):
+        with pytest.raises(ValueError, match="invalid name"):
+            check_name(bad)
+    store = ModelStore(tmp_path)
+    assert store.path("model", "ok-name_1.v2") == tmp_path / "models" / "ok-name_1.v2.pt"
+    assert store.last() == {}
+    (tmp_path / "last.json").write_text("{not json")
+    assert store.last() == {}  # a damaged pointer is ignored, not fatal
+    store.set_last("model", "m")
+    assert store.last() == {"model": "m"}
+
+
+def test_features_are_extracted_while_frames_are_still_collected(extractor, tmp_path):
+    svc, _ = make(extractor, tmp_path)
+    svc.command(["set", "train_frames", "16"])
+    assert svc.command(["train", "red"]).startswith("ok collecting 16 frames")
+    rng = np.random.default_rng(4)
+    calls = extractor.calls
+    for seq in range(8):
+        img, boxes = draw("red", rng)
+        svc.on_image(seq, time.time(), img)
+        svc.on_box(seq, boxes["red"])
+    assert svc.work(timeout=0.01)  # one batch of 8 extracted during collection
+    assert extractor.calls == calls + 1 and svc.status()["state"] == "train"
+    for seq in range(8, 16):
+        img, boxes = draw("red", rng)
+        svc.on_image(seq, time.time(), img)
+        svc.on_box(seq, boxes["red"])
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert extractor.calls == calls + 2  # the other 8 once collected; none extracted twice
+    assert svc.status()["learned"][0]["frames"] == 16
+    assert sum(f.source == "train:red" for f in svc.detector.dataset.frames) == 16
