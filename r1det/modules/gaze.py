@@ -17,16 +17,14 @@ The home pose is ``home = [pitch, yaw]`` (radians) or, when empty, the first hea
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
 from r1det.bus import Detections, Joints
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
-from r1det.perception.gaze import GazeConfig, HeadPose, box_centre, pick_box, scan_pose, servo_target
+from r1det.perception.gaze import GazeConfig, HeadPose, PoseHistory, box_centre, pick_box, scan_pose, servo_target
 
 MODES = ("stop", "home", "track-blob", "look", "look-around")
 _HISTORY = 120  # head poses kept by frame seq (4 s at 30 fps): enough for the blob/detector latency
@@ -74,8 +72,7 @@ class GazeModule(Module):
         cfg = self.config
         self.gaze_cfg = library_config(GazeConfig, cfg)
         self.home = HeadPose(*cfg.home) if cfg.home else None
-        self._poses: OrderedDict[int, HeadPose] = OrderedDict()
-        self._pose_lock = threading.Lock()
+        self.poses = PoseHistory(("blob", "dets"), _HISTORY)
         self.pose: HeadPose | None = None
         self.target: HeadPose | None = None
         self.label: str | None = None
@@ -93,17 +90,8 @@ class GazeModule(Module):
         j = msg.as_dict()
         if "neck_pitch" not in j or "neck_yaw" not in j:
             return
-        pose = HeadPose(j["neck_pitch"], j["neck_yaw"])
-        with self._pose_lock:
-            self.pose = pose
-            self._poses[msg.seq] = pose
-            while len(self._poses) > _HISTORY:
-                self._poses.popitem(last=False)
-
-    def pose_at(self, seq: int) -> HeadPose | None:
-        """Head pose of frame ``seq`` (the latest pose if that frame is not in the history)."""
-        with self._pose_lock:
-            return self._poses.get(seq, self.pose)
+        self.pose = HeadPose(j["neck_pitch"], j["neck_yaw"])
+        self.poses.add(msg.seq, self.pose)
 
     # ------------------------------------------------------------ modes
     def set_mode(self, mode: str, label: str | None = None) -> None:
@@ -114,11 +102,11 @@ class GazeModule(Module):
         for port in (self.blob_in, self.dets_in):  # old boxes belong to the previous mode
             port.read(timeout=0)
 
-    def _servo(self, msg: Detections | None, label: str | None) -> None:
+    def _servo(self, msg: Detections | None, source: str, label: str | None) -> None:
         now = time.monotonic()
         i = None if msg is None else pick_box(msg.boxes, msg.scores, msg.labels, label)
         if i is not None:
-            pose = self.pose_at(msg.image_seq)
+            pose = self.poses.pose_of(source, msg.image_seq)  # the pose of the box's frame
             if pose is not None:
                 self.last_seen, self.lost = now, False
                 u, v = box_centre(msg.boxes[i])
@@ -139,9 +127,9 @@ class GazeModule(Module):
             if self.mode == "home" or (self.lost and self.target is None):
                 self.target = self.home
         if self.mode == "track-blob":
-            self._servo(self.blob_in.read(timeout=0), None)
+            self._servo(self.blob_in.read(timeout=0), "blob", None)
         elif self.mode == "look":
-            self._servo(self.dets_in.read(timeout=0), self.label)
+            self._servo(self.dets_in.read(timeout=0), "dets", self.label)
         elif self.mode == "look-around" and self.home is not None:
             self.target = scan_pose(time.monotonic() - self.mode_t0, self.home, self.gaze_cfg,
                                     self.config.scan_yaw_deg, self.config.scan_pitch_deg, self.config.scan_period)
@@ -177,4 +165,4 @@ class GazeModule(Module):
                                            "yaw_deg": round(math.degrees(p.yaw), 2)}
         return {"mode": self.mode, "label": self.label, "lost": self.lost, "pose": deg(self.pose),
                 "target": deg(self.target), "home": deg(self.home), "commands_sent": self.commands_sent,
-                "servo_steps": self.servo_steps}
+                "servo_steps": self.servo_steps, "poses": self.poses.stats()}

@@ -8,15 +8,21 @@ right of and ``atan((v - cy) / fy)`` below the optical axis, so a target right o
 
 The controller is a visual servo on the angle error: the new target is the head pose *at the frame the
 box came from* plus ``gain`` times the error. Using the pose of that frame (not the latest one) keeps the
-loop from counting an error twice while the head is still moving. Errors inside the dead band give no
-command, so the head rests when the object is near the centre instead of dithering.
+loop from counting an error twice while the head is still moving (:class:`PoseHistory` pairs each box
+with that pose by frame seq). Errors inside the dead band give no command, so the head rests when the
+object is near the centre instead of dithering.
 """
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from r1det.bus.seqjoin import SeqJoin
 
 
 @dataclass(frozen=True)
@@ -156,3 +162,47 @@ def pick_box(boxes: np.ndarray, scores: np.ndarray, labels: list[str], label: st
     if not idx:
         return None
     return max(idx, key=lambda i: float(scores[i]))
+
+
+class PoseHistory:
+    """The head pose of each camera frame, for the boxes measured on those frames.
+
+    Each box source (the blob, the detector) has its own :class:`~r1det.bus.SeqJoin` of poses and
+    boxes by frame seq, so that after a change of mode the detector's boxes, which lag more than the
+    blob's, still find the poses of their frames. Thread-safe: poses come in on the joints port's thread.
+
+    Args:
+        sources: the box sources, e.g. ``("blob", "dets")``.
+        capacity: poses kept per source, in frames (120: 4 s at 30 frames/s, more than any box latency).
+    Attributes:
+        latest: the last pose added (None before the first).
+    """
+
+    def __init__(self, sources: Sequence[str], capacity: int = 120) -> None:
+        self._joins = {str(s): SeqJoin(("pose", "box"), capacity) for s in sources}
+        self._latest_used = dict.fromkeys(self._joins, 0)
+        self._lock = threading.Lock()
+        self.latest: HeadPose | None = None
+
+    def add(self, seq: int, pose: HeadPose) -> None:
+        """The head pose read with frame ``seq``."""
+        self.latest = pose
+        for join in self._joins.values():
+            join.put("pose", seq, pose)
+
+    def pose_of(self, source: str, seq: int) -> HeadPose | None:
+        """Pose of frame ``seq``, on which a box of ``source`` was measured; the latest pose when that
+        frame's pose is not kept (not arrived yet, or too old), None before the first pose."""
+        match = self._joins[source].put("box", seq, None)
+        if match is not None:
+            return match[0]
+        with self._lock:
+            self._latest_used[source] += 1
+        return self.latest
+
+    def stats(self) -> dict[str, Any]:
+        """Per source: ``latest_used`` (boxes given the latest pose instead of their frame's) and ``join``
+        (the :meth:`SeqJoin.stats` of its poses and boxes)."""
+        with self._lock:
+            used = dict(self._latest_used)
+        return {s: {"latest_used": used[s], "join": j.stats()} for s, j in self._joins.items()}

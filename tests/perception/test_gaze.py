@@ -1,5 +1,5 @@
-"""Gaze geometry: pixel offset → angle correction, dead band, step cap, limits, scan, box choice;
-and the sign conventions checked against the MuJoCo head camera."""
+"""Gaze geometry: pixel offset → angle correction, dead band, step cap, limits, scan, box choice, the
+pose history by frame seq; and the sign conventions checked against the MuJoCo head camera."""
 from __future__ import annotations
 
 import math
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from r1det.perception.gaze import (GazeConfig, HeadPose, box_centre, clamp_pose, focal_from_hfov, pick_box,
-                                   pixel_to_angle_error, scan_pose, servo_target)
+from r1det.perception.gaze import (GazeConfig, HeadPose, PoseHistory, box_centre, clamp_pose, focal_from_hfov,
+                                   pick_box, pixel_to_angle_error, scan_pose, servo_target)
 
 CFG = GazeConfig()
 CX, CY = 159.5, 119.5
@@ -135,3 +135,23 @@ def test_servo_targets_stay_in_the_limits_and_turn_toward_the_pixel(u, v, pitch,
     assert (t.yaw - pose.yaw) * (u - CX) <= 1e-12
     assert (t.pitch - pose.pitch) * (v - CY) >= -1e-12
     assert t.distance(pose) <= math.radians(CFG.max_step_deg) + 1e-12
+
+
+def test_pose_history_gives_each_box_the_pose_of_its_frame():
+    poses = PoseHistory(("blob", "dets"), capacity=5)
+    assert poses.pose_of("blob", 0) is None  # no pose read yet
+    for seq in range(1, 9):
+        poses.add(seq, HeadPose(0.0, seq / 100))
+    assert poses.latest == HeadPose(0.0, 0.08)
+    assert poses.pose_of("blob", 7) == HeadPose(0.0, 0.07)
+    # the detector lags the blob: its own join still has frame 5, which the blob's pair at 7 skipped
+    assert poses.pose_of("dets", 5) == HeadPose(0.0, 0.05)
+    assert poses.pose_of("blob", 5) == HeadPose(0.0, 0.08)  # gone for the blob (too old): the latest pose
+    assert poses.pose_of("blob", 9) == HeadPose(0.0, 0.08)  # not read yet: the latest pose ...
+    poses.add(9, HeadPose(0.0, 0.09))                        # ... and its pose pairs with the waiting box
+    assert poses.pose_of("blob", 10) == HeadPose(0.0, 0.09)
+    s = poses.stats()
+    assert s["blob"]["latest_used"] == 4 and s["dets"]["latest_used"] == 0
+    assert s["blob"]["join"]["matched"] == 2 and s["blob"]["join"]["streams"]["box"]["too_old"] == 1
+    dets_poses = s["dets"]["join"]["streams"]["pose"]
+    assert dets_poses["evicted"] == 3 and dets_poses["skipped"] == 1 and dets_poses["pending"] == 4  # 1-3 evicted, 4 skipped by the pair at 5
