@@ -27,44 +27,50 @@ import time
 
 import numpy as np
 
-from r1det.bus import Detections, GroundTruth
+from r1det.bus import Detections, GroundTruth, SeqJoin
 from r1det.bus.config import data_home, load_bus_config
 from r1det.eval.voc import box_iou_np
 from r1det.launcher import Launcher, load_manifest
 
 
 class BlobQuality:
-    """While active, pairs each blob box with the ground-truth box of the shown object (by frame seq)."""
+    """While active, pairs each blob box with the ground-truth box of the shown object (by frame seq) and
+    keeps the IoU of each pair. The pairing is a :class:`~r1det.bus.SeqJoin`, so a box whose partner never
+    comes is forgotten after ``capacity`` frames instead of kept for the whole run."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, capacity: int = 150) -> None:
         self.rois = node.in_port("/demo/roi:i", Detections, strict=True, connect=["/blobExtractor/roi:o"])
         self.gts = node.in_port("/demo/gt:i", GroundTruth, strict=True, connect=["/r1sim/gt:o"])
         self.obj = ""
-        self.truth: dict[int, np.ndarray] = {}
-        self.blobs: dict[int, np.ndarray] = {}
+        self.join = SeqJoin(("truth", "blob"), capacity)  # 150 frames: 5 s of blob latency at 30 frames/s
+        self._ious: list[float] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def watch(self, obj: str) -> None:
+        """Pair the boxes of ``obj`` from now on (``""``: none), forgetting earlier ones."""
         with self._lock:
-            self.obj, self.truth, self.blobs = obj, {}, {}
+            self.obj, self._ious = obj, []
+            self.join.clear()
 
     def ious(self) -> list[float]:
+        """IoU of each blob box with the true box of its frame, since :meth:`watch`."""
         with self._lock:
-            pairs = [(self.blobs[s], self.truth[s]) for s in self.blobs if s in self.truth]
-        return [float(box_iou_np(b[None], t[None])[0, 0]) for b, t in pairs]
+            return list(self._ious)
 
     def _run(self) -> None:
         while not self._stop.is_set():
             g = self.gts.read(timeout=0.05)
-            with self._lock:
-                if g is not None and g.camera == "head" and self.obj in g.labels:
-                    self.truth[g.image_seq] = g.boxes[g.labels.index(self.obj)]
+            with self._lock:  # a whole step, so that watch() never mixes two objects' boxes
+                pairs = []
+                if g is not None and g.camera == "head" and self.obj and self.obj in g.labels:
+                    pairs.append(self.join.put("truth", g.image_seq, g.boxes[g.labels.index(self.obj)]))
                 while (r := self.rois.read(timeout=0)) is not None:
                     if self.obj:
-                        self.blobs[r.image_seq] = r.boxes[0]
+                        pairs.append(self.join.put("blob", r.image_seq, r.boxes[0]))
+                self._ious += [float(box_iou_np(b[None], t[None])[0, 0]) for t, b in filter(None, pairs)]
 
     def close(self) -> None:
         self._stop.set()
