@@ -24,7 +24,9 @@ def test_blob_quality_pairs_by_frame_and_keeps_a_bounded_memory(node):
         for seq in range(1, 11):
             gt.write(GroundTruth(image_seq=seq, boxes=[[10, 10, 30, 30], [0, 0, 5, 5]], labels=["mug", "cup"],
                                  visible_px=[400, 25]))
-        truth = lambda: quality.join.stats()["streams"]["truth"]  # noqa: E731
+
+        def truth() -> dict:
+            return quality.join.stats()["streams"]["truth"]
         wait_until(lambda: truth()["received"] == 10, 10, what="the ten head-camera truths of the mug")
         assert truth()["pending"] == 4 and truth()["evicted"] == 6  # only the newest 4 are kept
         roi.write(blob(2, [10, 10, 30, 30]))   # its truth was evicted: skipped by the pair at 9
