@@ -21,7 +21,7 @@ __all__ = ["CachedExtractor"]
 
 
 class CachedExtractor:
-    """Memoising wrapper of an ``extractor_protocol.FeatureExtractor``.
+    """Memoising wrapper of an ``extractor_protocol.ProposalFeatures``.
 
     Args:
         inner: the real extractor (``feature_dim``, ``normalizer``, ``extract(images, mode, boxes)``).

@@ -152,7 +152,7 @@ class FeatureExtractor:
 
     def extract(self, images: Sequence[np.ndarray], mode: str = "test",
                 boxes: Sequence[Tensor] | None = None) -> list[tuple[Tensor, Tensor]]:
-        """Proposals and features per image (the ``extractor_protocol.FeatureExtractor`` contract).
+        """Proposals and features per image (the ``extractor_protocol.ProposalFeatures`` contract).
 
         Args:
             images: uint8 RGB arrays [H, W, 3] (sizes may differ between images).

@@ -1,7 +1,7 @@
 """What the on-line detector needs from the off-line stage (backbone + RPN + RoI feature head).
 
 The off-line extractor (class ``FeatureExtractor`` in ``r1det/detection/offline/extractor.py``) implements
-this protocol; the on-line detector (``online.py``) only talks to it through these members, so tests
+this protocol, ``ProposalFeatures``; the on-line detector (``online/detector.py``) only talks to it through these members, so tests
 can inject a small one.
 """
 
@@ -15,11 +15,11 @@ import torch
 
 from r1det.detection.offline.normalization import FeatureNormalizer
 
-__all__ = ["FeatureExtractor"]
+__all__ = ["ProposalFeatures"]
 
 
 @runtime_checkable
-class FeatureExtractor(Protocol):
+class ProposalFeatures(Protocol):
     """Region proposals and their RoI features.
 
     Attributes:

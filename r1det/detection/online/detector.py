@@ -25,14 +25,14 @@ from torchvision.ops import batched_nms, box_iou
 from r1det.detection.online.box_refiner import BoxRefiner
 from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.online.dataset import DetectionDataset, Frame
-from r1det.detection.offline.extractor_protocol import FeatureExtractor
+from r1det.detection.offline.extractor_protocol import ProposalFeatures
 from r1det.detection.online.falkon import Falkon, GaussianKernel
 from r1det.detection.online.minibootstrap import Minibootstrap
 from r1det.detection.precision import resolve_dtype
 from r1det.detection.serialization import atomic_save, load_checked
 from r1det.detection.online.stacked_scorer import StackedScorer
 
-__all__ = ["Detections", "ClassReport", "OnlineDetector", "MODEL_VERSION", "DATASET_VERSION"]
+__all__ = ["DetectionResult", "ClassReport", "OnlineDetector", "MODEL_VERSION", "DATASET_VERSION"]
 
 MODEL_VERSION = 1
 DATASET_VERSION = 1
@@ -42,8 +42,8 @@ _DATASET_KIND = "r1det-dataset"
 
 
 @dataclass(frozen=True)
-class Detections:
-    """Detections of one image, best first.
+class DetectionResult:
+    """The detections of one image, best first (the library result; the bus message is ``r1det.bus.Detections``).
 
     Attributes:
         boxes: Tensor[K, 4] float32, xyxy pixels (refined). scores: Tensor[K] float32 (> threshold).
@@ -55,8 +55,8 @@ class Detections:
     labels: list[str]
 
     @staticmethod
-    def empty() -> Detections:
-        return Detections(torch.zeros(0, 4), torch.zeros(0), [])
+    def empty() -> DetectionResult:
+        return DetectionResult(torch.zeros(0, 4), torch.zeros(0), [])
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -79,13 +79,13 @@ class OnlineDetector:
     """On-line detector.
 
     Args:
-        extractor: proposals and features (see ``extractor_protocol.FeatureExtractor``).
+        extractor: proposals and features (see ``extractor_protocol.ProposalFeatures``).
         config: training and post-processing configuration.
     """
 
-    def __init__(self, extractor: FeatureExtractor, config: OnlineDetectorConfig | None = None) -> None:
-        if not isinstance(extractor, FeatureExtractor):
-            raise ValueError("extractor is expected to implement FeatureExtractor (extract, feature_dim, normalizer)")
+    def __init__(self, extractor: ProposalFeatures, config: OnlineDetectorConfig | None = None) -> None:
+        if not isinstance(extractor, ProposalFeatures):
+            raise ValueError("extractor is expected to implement ProposalFeatures (extract, feature_dim, normalizer)")
         self.extractor = extractor
         self.config = config or OnlineDetectorConfig()
         self.feature_dim = int(extractor.feature_dim)
@@ -93,7 +93,7 @@ class OnlineDetector:
         if not self._extractor_takes_boxes:
             _LOG.warning(
                 "extractor.extract has no 'boxes' argument: GT features are approximated by those of the "
-                "best-overlapping proposal (see extractor_protocol.FeatureExtractor.extract)"
+                "best-overlapping proposal (see extractor_protocol.ProposalFeatures.extract)"
             )
         self.dataset = DetectionDataset(self.feature_dim)
         self._classifiers: dict[str, Falkon] = {}
@@ -257,20 +257,20 @@ class OnlineDetector:
                            int(result.hard_negative_indices.numel()), result.n_batches, int(feats.shape[0]))
 
     # -- inference -------------------------------------------------------------------------------------
-    def predict(self, image: np.ndarray) -> Detections:
+    def predict(self, image: np.ndarray) -> DetectionResult:
         """Detect the known classes in one image uint8 [H, W, 3]."""
         image = _check_image(image, 0)
         if not self._classifiers:
-            return Detections.empty()
+            return DetectionResult.empty()
         proposals, feats = self._extract([image], "test")[0]
         if proposals.shape[0] == 0:
-            return Detections.empty()
+            return DetectionResult.empty()
         feats = self._normalise(feats.float(), inplace=False)  # the extractor may keep its output
         names = self.classes
         scores = self._stacked_scorer()(feats)  # [R, C]
         rows, cols = torch.nonzero(scores > self.config.score_threshold, as_tuple=True)
         if rows.numel() == 0:
-            return Detections.empty()
+            return DetectionResult.empty()
         cand_scores = scores[rows, cols]
         keep = batched_nms(proposals[rows], cand_scores, cols, self.config.nms_iou)[: self.config.max_detections]
         rows, cols, cand_scores = rows[keep], cols[keep], cand_scores[keep]
@@ -279,7 +279,7 @@ class OnlineDetector:
         for c in cols.unique().tolist():
             sel = cols == c
             boxes[sel] = self._refiners[names[c]].predict(feats[rows[sel]], proposals[rows[sel]], image_size=size)
-        return Detections(boxes, cand_scores.float(), [names[c] for c in cols.tolist()])
+        return DetectionResult(boxes, cand_scores.float(), [names[c] for c in cols.tolist()])
 
     def _stacked_scorer(self) -> StackedScorer:
         current = list(self._classifiers.values())

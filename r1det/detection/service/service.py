@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.detection.online.detector import Detections, OnlineDetector
+from r1det.detection.online.detector import DetectionResult, OnlineDetector
 from r1det.detection.service.store import ModelStore
 from r1det.detection.service.teaching import Collector, FrameBuffer
 from r1det.drawing import class_color, draw_labelled_boxes
@@ -77,9 +77,9 @@ class Outputs:
     refine(image_seq, stamp, rgb, dets): a frame offered for annotation in the refine state.
     """
 
-    detections: Callable[[int, float, Detections, list[str]], None] = lambda *a: None
+    detections: Callable[[int, float, DetectionResult, list[str]], None] = lambda *a: None
     drawn: Callable[[int, float, np.ndarray], None] = lambda *a: None
-    refine: Callable[[int, float, np.ndarray, Detections], None] = lambda *a: None
+    refine: Callable[[int, float, np.ndarray, DetectionResult], None] = lambda *a: None
     wants_drawn: Callable[[], bool] = lambda: True
 
 
@@ -302,7 +302,7 @@ class DetectorService:
                 self.history.append(TrainRecord(job.label, len(job.samples), round(self._collect_s, 2), round(train_s, 2)))
             elif job.kind == "refine" and not error:
                 self.last_trained = ""
-        self.outputs.detections(-1, time.time(), Detections.empty(), classes)  # the new class list
+        self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)  # the new class list
 
     def _autosave(self) -> None:
         """Called under the detector lock after each change."""
@@ -384,7 +384,7 @@ class DetectorService:
             except ValueError as e:
                 return f"fail {e}"
             classes = self.detector.classes
-        self.outputs.detections(-1, time.time(), Detections.empty(), classes)
+        self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)
         return "ok forgot everything" if w[1] == "all" else f"ok forgot {w[1]}"
 
     def _cmd_refinement(self, verb: str) -> str:
@@ -447,7 +447,7 @@ class DetectorService:
                 self.state = "train"
                 self._wake.notify_all()
             return f"ok loaded dataset {name}; retraining every class from it"
-        self.outputs.detections(-1, time.time(), Detections.empty(), classes)
+        self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)
         return f"ok loaded model {name}: {len(classes)} classes"
 
     def _cmd_list(self, w: list[str]) -> str:

@@ -87,7 +87,7 @@ def test_given_boxes_come_first_unchanged_then_the_proposals(extractor):
 
 
 def test_satisfies_the_online_stage_protocol(extractor):
-    from r1det.detection.offline.extractor_protocol import FeatureExtractor as Protocol
+    from r1det.detection.offline.extractor_protocol import ProposalFeatures as Protocol
     from r1det.detection.offline.normalization import FeatureNormalizer
 
     assert isinstance(extractor, Protocol)

@@ -16,9 +16,9 @@ import torch
 from torchvision.ops import box_iou, roi_align
 
 from r1det.detection.online.config import FalkonConfig, MinibootstrapConfig, OnlineDetectorConfig
-from r1det.detection.offline.extractor_protocol import FeatureExtractor
+from r1det.detection.offline.extractor_protocol import ProposalFeatures
 from r1det.detection.offline.normalization import FeatureNormalizer
-from r1det.detection.online.detector import Detections, OnlineDetector
+from r1det.detection.online.detector import DetectionResult, OnlineDetector
 from r1det.eval.voc import evaluate_detections
 
 COLOURS = {"red": (220, 30, 30), "blue": (30, 40, 220), "green": (30, 200, 40)}
@@ -26,7 +26,7 @@ SIZE = 96
 
 
 class PatchExtractor(torch.nn.Module):
-    """Test fixture implementing FeatureExtractor (see module docstring)."""
+    """Test fixture implementing ProposalFeatures (see module docstring)."""
 
     def __init__(self, pooled: int = 3, channels: int = 8, with_boxes_arg: bool = True) -> None:
         super().__init__()
@@ -124,7 +124,7 @@ def detector(extractor):
     return det
 
 
-def best(dets: Detections, label: str) -> tuple[float, torch.Tensor] | None:
+def best(dets: DetectionResult, label: str) -> tuple[float, torch.Tensor] | None:
     idx = [i for i, name in enumerate(dets.labels) if name == label]
     if not idx:
         return None
@@ -133,7 +133,7 @@ def best(dets: Detections, label: str) -> tuple[float, torch.Tensor] | None:
 
 
 def test_extractor_fixture_satisfies_protocol(extractor):
-    assert isinstance(extractor, FeatureExtractor)
+    assert isinstance(extractor, ProposalFeatures)
 
 
 def test_trains_and_detects_the_right_class(detector):
@@ -168,7 +168,7 @@ def test_empty_cases(extractor, detector):
     plain = np.full((SIZE, SIZE, 3), 110, np.uint8)  # no patch: background proposals only
     dets = detector.predict(plain)
     assert len(dets) <= CONFIG.max_detections and len(dets.labels) == dets.boxes.shape[0]
-    d = Detections.empty()
+    d = DetectionResult.empty()
     assert d.boxes.shape == (0, 4) and d.scores.shape == (0,) and d.labels == []
 
 
@@ -298,7 +298,7 @@ def test_input_errors(extractor, detector):
         det.refine([])
     with pytest.raises(ValueError, match="unknown class"):
         detector.retrain(["nope"])
-    with pytest.raises(ValueError, match="FeatureExtractor"):
+    with pytest.raises(ValueError, match="ProposalFeatures"):
         OnlineDetector(object())  # type: ignore[arg-type]
 
 
