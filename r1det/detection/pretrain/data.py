@@ -202,6 +202,16 @@ def build_cache(frames: Iterable[LabelledFrame], backbone: EfficientNetLite0Back
                       scenes)
 
 
+def box_size_summary(cache: TrunkCache) -> dict[str, float]:
+    """Median / 5th percentile of sqrt(box area) in pixels, and boxes per frame."""
+    b = torch.cat([x.reshape(-1, 4) for x in cache.boxes]) if cache.boxes else torch.zeros((0, 4))
+    if len(b) == 0:
+        return {"boxes": 0}
+    side = ((b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])).sqrt()
+    return {"boxes": len(b), "boxes_per_frame": len(b) / len(cache), "side_p5_px": float(side.quantile(0.05)),
+            "side_median_px": float(side.median()), "side_p95_px": float(side.quantile(0.95))}
+
+
 @dataclass(frozen=True)
 class SimSceneConfig:
     """How frames are sampled from the simulator.

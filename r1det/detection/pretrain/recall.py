@@ -1,11 +1,19 @@
-"""Proposal recall: the fraction of ground-truth boxes covered by at least one proposal."""
+"""Proposal recall: the fraction of ground-truth boxes covered by at least one proposal, per list of
+proposals (:func:`proposal_recall`) or for a trained stage over a trunk cache (:func:`cache_recall`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
+import torch
 from torch import Tensor
 from torchvision.ops import box_iou
+from tqdm import tqdm
+
+if TYPE_CHECKING:
+    from r1det.detection.offline.stage import OfflineStage
+    from r1det.detection.pretrain.data import TrunkCache
 
 
 @dataclass(frozen=True)
@@ -51,3 +59,16 @@ def proposal_recall(proposals: list[Tensor], gt_boxes: list[Tensor], iou_thresho
         iou = box_iou(g.float(), p[:top_n].float())  # [G, R]
         hits += int((iou.max(dim=1).values >= iou_threshold).sum())
     return RecallResult(hits, total)
+
+
+@torch.no_grad()
+def cache_recall(stage: OfflineStage, cache: TrunkCache, iou: float, top_n: int, desc: str) -> RecallResult:
+    """Proposal recall of ``stage`` over the frames of ``cache``."""
+    stage.eval()
+    result = RecallResult(0, 0)
+    for s in tqdm(range(0, len(cache), 8), desc=desc, unit="batch"):
+        idx = list(range(s, min(s + 8, len(cache))))
+        trunk, sizes = cache.batch(idx)
+        _, proposals = stage.propose(trunk, sizes)
+        result = result + proposal_recall(proposals, [cache.boxes[i] for i in idx], iou, top_n)
+    return result

@@ -1,4 +1,4 @@
-"""Pre-training: proposal recall, data and cache, the training loop, and `r1det pretrain` end to end."""
+"""Pre-training: proposal recall, data and cache, the schedule and training loop, and `r1det pretrain` end to end."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from r1det.detection.offline.backbone import EfficientNetLite0Backbone
 from r1det.detection.offline.extractor import FeatureExtractor
 from r1det.detection.offline.stage import OfflineStage
 from r1det.detection.offline.weights import load_stage
-from r1det.detection.pretrain.train import PretrainConfig, main, make_targets, train_stage
+from r1det.detection.pretrain.config import PretrainConfig
+from r1det.detection.pretrain.loop import make_targets, train_stage
+from r1det.detection.pretrain.train import main
 from r1det.detection.pretrain.data import (TrunkCache, build_cache, keep_valid_boxes, synthetic_class_names,
                                            synthetic_frames)
 from r1det.detection.pretrain.recall import RecallResult, proposal_recall
@@ -138,12 +140,12 @@ def test_training_time_cap_stops_before_the_first_batch(backbone):
 
 
 def test_lr_schedule_warms_up_then_anneals_by_batches_or_by_time():
-    from r1det.detection.pretrain.train import _lr_factor
+    from r1det.detection.pretrain.schedule import lr_factor
 
-    assert _lr_factor(0, 1000, 10) == pytest.approx(0.1) and _lr_factor(9, 1000, 10) == pytest.approx(1.0)
-    assert _lr_factor(10, 1000, 10) == pytest.approx(1.0) and _lr_factor(1000, 1000, 10) == pytest.approx(0.05)
-    assert _lr_factor(20, 1000, 10, time_fraction=1.0) == pytest.approx(0.05)  # the time cap is reached
-    assert _lr_factor(505, 1000, 10, time_fraction=0.1) == pytest.approx(0.525)  # batches lead: halfway
+    assert lr_factor(0, 1000, 10) == pytest.approx(0.1) and lr_factor(9, 1000, 10) == pytest.approx(1.0)
+    assert lr_factor(10, 1000, 10) == pytest.approx(1.0) and lr_factor(1000, 1000, 10) == pytest.approx(0.05)
+    assert lr_factor(20, 1000, 10, time_fraction=1.0) == pytest.approx(0.05)  # the time cap is reached
+    assert lr_factor(505, 1000, 10, time_fraction=0.1) == pytest.approx(0.525)  # batches lead: halfway
 
 
 def test_frames_without_objects_train_as_negatives(backbone):
