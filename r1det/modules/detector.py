@@ -8,7 +8,8 @@ one message without boxes, ``image_seq`` -1, whenever the classes change), ``/de
 frame with its detections drawn), ``/detection/refine/image:o`` and ``/detection/refine/predictions:o``
 (frames offered for annotation and the detector's guesses on them, in the refine state).
 
-Behaviour, states and commands: :mod:`r1det.detection.service.service`. Models live in ``data_dir`` (default
+Behaviour, states and commands: :mod:`r1det.detection.service.service` (the states: ``fsm/detector.toml``);
+the module draws the detections on ``/detection/img:o``. Models live in ``data_dir`` (default
 ``$R1DET_DATA`` or ``$XDG_DATA_HOME/r1det``, under ``detector/``); the last model is reloaded at start.
 """
 from __future__ import annotations
@@ -23,6 +24,7 @@ from r1det.bus import Annotation, Detections, Image
 from r1det.bus.config import data_home
 from r1det.config import library_config
 from r1det.detection.service.service import DetectorServiceConfig
+from r1det.drawing import class_color, draw_labelled_boxes
 from r1det.module import Module, ModuleConfig
 
 
@@ -50,6 +52,12 @@ class DetectorModuleConfig(ModuleConfig, DetectorServiceConfig):
         super().__post_init__()
         if self.threads <= 0 or self.max_rate < 0 or self.test_proposals <= 0:
             raise ValueError("threads and test_proposals must be positive, max_rate >= 0")
+
+
+def draw_detections(rgb: np.ndarray, dets) -> np.ndarray:
+    """A copy of ``rgb`` (uint8 [H, W, 3]) with each detection's box, label and score drawn in its class colour."""
+    texts = [f"{lab} {s:.2f}" for lab, s in zip(dets.labels, dets.scores.tolist())]
+    return draw_labelled_boxes(rgb, dets.boxes.numpy(), texts, [class_color(lab) for lab in dets.labels])
 
 
 class DetectorModule(Module):
@@ -125,9 +133,10 @@ class DetectorModule(Module):
                                        scores=dets.scores.numpy().astype(np.float32),
                                        labels=list(dets.labels), classes=list(classes)))
 
-    def _publish_drawn(self, image_seq: int, stamp: float, rgb: np.ndarray) -> None:
-        h, w = rgb.shape[:2]
-        self.drawn_out.write(Image(seq=image_seq, stamp=stamp, width=w, height=h, encoding="rgb8", data=rgb))
+    def _publish_drawn(self, image_seq: int, stamp: float, rgb: np.ndarray, dets) -> None:
+        drawn = draw_detections(rgb, dets)
+        h, w = drawn.shape[:2]
+        self.drawn_out.write(Image(seq=image_seq, stamp=stamp, width=w, height=h, encoding="rgb8", data=drawn))
 
     def _publish_refine(self, image_seq: int, stamp: float, rgb: np.ndarray, dets) -> None:
         h, w = rgb.shape[:2]

@@ -146,7 +146,13 @@ class OnlineDetector:
         """Append annotated frames ``(image, [(label, box [4]), ...])`` to the dataset and retrain
         only the classes they mention (a new label creates a class), with
         ``refine_extra_batches`` more Minibootstrap batches. A frame with no annotation adds negatives.
+        Equal to ``refine_prepared(prepare_refinement(samples))``.
         """
+        return self.refine_prepared(self.prepare_refinement(samples))
+
+    def prepare_refinement(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]]) -> list[Frame]:
+        """The slow half of ``refine``: check and extract the annotated frames, without changing the
+        detector, so a caller can extract while annotations are still coming."""
         if len(samples) == 0:
             raise ValueError("refine: the sample list is empty; at least one (image, annotations) pair is expected")
         images, boxes, labels = [], [], []
@@ -158,8 +164,14 @@ class OnlineDetector:
                 raise ValueError(f"sample {i}: each annotation is expected to be (label, one box [4])")
             boxes.append(torch.cat(parsed) if parsed else torch.zeros(0, 4))
             labels.append(names)
-        self.dataset.add(self._make_frames(images, boxes, labels, "refine"))
-        touched = list(dict.fromkeys(name for names in labels for name in names))
+        return self._make_frames(images, boxes, labels, "refine")
+
+    def refine_prepared(self, frames: Sequence[Frame]) -> list[ClassReport]:
+        """The fast half of ``refine``: add frames from ``prepare_refinement`` and retrain the classes they mention."""
+        if len(frames) == 0:
+            raise ValueError("refine: the sample list is empty; at least one (image, annotations) pair is expected")
+        self.dataset.add(list(frames))
+        touched = list(dict.fromkeys(name for f in frames for name in f.gt_labels))
         n_batches = self.config.minibootstrap.n_batches + self.config.refine_extra_batches
         return [self._train_class(name, n_batches) for name in touched]
 

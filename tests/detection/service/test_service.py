@@ -15,6 +15,7 @@ from r1det.detection.service.service import DetectorService, DetectorServiceConf
 from r1det.detection.service.store import ModelStore, check_name
 from r1det.detection.service.teaching import Collector, FrameBuffer
 from r1det.module import Module
+from r1det.modules.detector import draw_detections
 from tests.detection.online.test_online_detector import CONFIG, FeatureNormalizer, PatchExtractor, draw
 
 
@@ -35,8 +36,8 @@ class Recorder(Outputs):
     def on_dets(self, seq, stamp, dets, classes):
         self.dets.append((seq, list(dets.labels), list(classes)))
 
-    def on_drawn(self, seq, stamp, rgb):
-        self.pictures.append(rgb)
+    def on_drawn(self, seq, stamp, rgb, dets):
+        self.pictures.append(draw_detections(rgb, dets))  # as the module draws them
 
     def on_refine(self, seq, stamp, rgb, dets):
         self.refined.append(seq)

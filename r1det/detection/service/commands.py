@@ -1,0 +1,72 @@
+"""The detector's commands as words: their help, and :func:`parse`, which checks a command's form (usage,
+label, file name) and names the trigger of ``fsm/detector.toml`` it fires. What a command does, and in
+which states it may, is the service's and the state file's business.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+from r1det.detection.service.store import check_name
+
+#: The ``help`` of the detector's commands.
+HELP = {
+    "train <label>": "collect frames with the blob's box and learn <label> (replaces it if known)",
+    "forget <label>": "forget one class",
+    "forget all": "forget every class and the whole dataset",
+    "start refinement": "offer each frame for annotation and keep the annotations",
+    "stop refinement": "add the annotations to the dataset and retrain the classes they touch",
+    "save model <name>": "save classifiers and refiners as <name>",
+    "load model <name>": "load a saved model",
+    "save dataset <name>": "save the stored training data as <name>",
+    "load dataset <name>": "load saved training data and retrain every class from it",
+    "list classes": "the known classes",
+    "list models": "saved models and datasets",
+    "set <param> <value>": "change a setting (train_frames train_timeout score_threshold nms_iou max_detections)",
+}
+
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+@dataclass(frozen=True)
+class Command:
+    """A well-formed command: ``event`` (a trigger of ``fsm/detector.toml``) and its words.
+
+    args: train (label), forget (label), save (kind, name), load_model / load_dataset (name),
+    list ("classes" or "models"), set (param, value); none for the others.
+    """
+
+    event: str
+    args: tuple[str, ...] = ()
+
+
+def parse(words: list[Any]) -> Command | str | None:
+    """The command in ``words``; a ``fail ...`` reply if its form is wrong; None if it is not the detector's."""
+    w = [str(x) for x in words]
+    head = w[0]
+    if head == "train":
+        if len(w) != 2:
+            return "fail usage: train <label>"
+        if not _LABEL.match(w[1]):
+            return f"fail invalid label {w[1]!r}: use 1-64 letters, digits, '_', '.' or '-'"
+        return Command("train", (w[1],))
+    if head == "forget":
+        if len(w) != 2:
+            return "fail usage: forget <label> | forget all"
+        return Command("forget_all") if w[1] == "all" else Command("forget", (w[1],))
+    if w[:2] in (["start", "refinement"], ["stop", "refinement"]):
+        return Command(f"{w[0]}_refinement") if len(w) == 2 else "fail usage: start refinement | stop refinement"
+    if head in ("save", "load"):
+        if len(w) != 3 or w[1] not in ("model", "dataset"):
+            return f"fail usage: {head} model <name> | {head} dataset <name>"
+        try:
+            check_name(w[2])
+        except ValueError as e:
+            return f"fail {e}"
+        return Command("save", (w[1], w[2])) if head == "save" else Command(f"load_{w[1]}", (w[2],))
+    if head == "list":
+        return Command("list", (w[1],)) if w[1:] in (["classes"], ["models"]) else "fail usage: list classes | list models"
+    if head == "set":
+        return Command("set", (w[1], w[2])) if len(w) == 3 else "fail usage: set <param> <value>"
+    return None

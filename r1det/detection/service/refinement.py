@@ -1,0 +1,114 @@
+"""One refinement round (``start refinement`` .. ``stop refinement``): scored frames offered for annotation
+and kept by ``seq``, annotations in, their features extracted in batches as they arrive, and at the end the
+annotated frames for :meth:`~r1det.detection.online.detector.OnlineDetector.refine_prepared`.
+
+:class:`OfferedFrames` is the seam where frames offered are paired with their annotations by ``seq``
+(bounded; the oldest is dropped first). Thread-safe: frames come from the worker, annotations from a port.
+"""
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+
+import numpy as np
+
+from r1det.detection.online.dataset import Frame
+from r1det.detection.online.detector import OnlineDetector
+
+#: One annotated frame: (image uint8 [H, W, 3], [(label, box float32 [4] xyxy pixels), ...]).
+Sample = tuple[np.ndarray, list[tuple[str, np.ndarray]]]
+
+
+class OfferedFrames:
+    """The last ``capacity`` frames offered for annotation, by ``seq`` (oldest evicted first)."""
+
+    def __init__(self, capacity: int) -> None:
+        if capacity <= 0:
+            raise ValueError(f"capacity must be positive, got {capacity}")
+        self.capacity = capacity
+        self._frames: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def put(self, seq: int, image: np.ndarray) -> None:
+        self._frames[seq] = image
+        while len(self._frames) > self.capacity:
+            self._frames.popitem(last=False)
+
+    def get(self, seq: int) -> np.ndarray | None:
+        return self._frames.get(seq)
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+
+class RefinementSession:
+    """Frames offered and annotations kept in one refinement round.
+
+    Args:
+        capacity: frames offered kept to pair with late annotations (``refine_buffer``).
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self._offered = OfferedFrames(capacity)
+        self._samples: OrderedDict[int, Sample] = OrderedDict()  # by image seq, in order of first annotation
+        self._prepared: dict[int, Frame] = {}                      # extracted samples, by image seq
+        self._lock = threading.Lock()
+
+    def offer(self, seq: int, image: np.ndarray) -> None:
+        """Keep a frame just offered for annotation."""
+        with self._lock:
+            self._offered.put(seq, image)
+
+    def annotate(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None) -> bool:
+        """Boxes [K, 4] and K labels for frame ``image_seq`` (its image given, or one offered); False if
+        neither. A frame annotated again replaces its annotation."""
+        with self._lock:
+            if image is None:
+                image = self._offered.get(image_seq)
+            if image is None:
+                return False
+            pairs = [(str(label), np.asarray(b, np.float32)) for b, label in zip(boxes, labels)]
+            self._samples[image_seq] = (image, pairs)
+            self._prepared.pop(image_seq, None)
+            return True
+
+    def pending(self) -> int:
+        """Annotated frames whose features are not extracted yet."""
+        with self._lock:
+            return len(self._samples) - len(self._prepared)
+
+    def prepare_some(self, detector: OnlineDetector, det_lock: threading.Lock) -> bool:
+        """Extract one full batch (``extract_batch_size``) of annotated frames; False if none is ready.
+
+        A batch that does not pass the detector's checks is left for :meth:`frames`, which raises the error.
+        """
+        step = detector.config.extract_batch_size
+        with self._lock:
+            todo = [(seq, s) for seq, s in self._samples.items() if seq not in self._prepared][:step]
+        if len(todo) < step:
+            return False
+        try:
+            with det_lock:
+                frames = detector.prepare_refinement([s for _, s in todo])
+        except ValueError:
+            return False
+        with self._lock:
+            for (seq, sample), frame in zip(todo, frames):
+                if self._samples.get(seq) is sample:  # not annotated again meanwhile
+                    self._prepared[seq] = frame
+        return True
+
+    def frames(self, detector: OnlineDetector) -> list[Frame]:
+        """Every annotated frame, extracted (what is left is extracted now; the caller holds the detector
+        lock), in order of first annotation. Raises the detector's ValueError for a bad annotation."""
+        with self._lock:
+            samples = list(self._samples.items())
+            prepared = dict(self._prepared)
+        rest = [(seq, s) for seq, s in samples if seq not in prepared]
+        if rest:
+            prepared.update(zip((seq for seq, _ in rest), detector.prepare_refinement([s for _, s in rest])))
+        return [prepared[seq] for seq, _ in samples]
+
+    def status(self) -> dict[str, int]:
+        """Frames offered and annotated (the status's ``refine`` field, less the running total)."""
+        with self._lock:
+            return {"offered": len(self._offered), "annotated": len(self._samples)}
