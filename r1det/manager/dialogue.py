@@ -10,10 +10,11 @@ Replies: :class:`Reply` ``ok`` is True when the robot did what was asked or answ
 names an object the detector does not know, or a module it needs failed.
 
 Detector contract (polled in the training states, every ``poll_period`` seconds, with ``status``): the
-reply is ``ok <JSON>`` with ``state`` one of ``"inference"``, ``"train"``, ``"refine"``, and
+reply is ``ok <JSON>`` with ``state`` one of ``"inference"``, ``"train"``, ``"refine"``, ``"retrain"``, and
 ``last_trained`` (the label of the last class trained), optionally ``classes``. After answering ``ok``
 to ``train <label>`` or ``start refinement`` the detector reports ``train`` / ``refine`` until it is done,
-then ``inference``: that ends the manager's training state.
+then ``inference``: that ends the manager's training state. ``retrain`` (every class retrained after a
+``load dataset``) is no training the manager asked for: the detector is busy, not in supervised training.
 """
 from __future__ import annotations
 

@@ -221,3 +221,104 @@ def test_features_are_extracted_while_frames_are_still_collected(extractor, tmp_
     assert extractor.calls == calls + 2  # the other 8 once collected; none extracted twice
     assert svc.status()["learned"][0]["frames"] == 16
     assert sum(f.source == "train:red" for f in svc.detector.dataset.frames) == 16
+
+
+class InProcessServices:
+    """The manager's Services with the real detector service in this process (gaze and explorer say ok)."""
+
+    def __init__(self, svc: DetectorService) -> None:
+        self.svc = svc
+
+    def detector(self, command: str) -> str:
+        return "ok " + json.dumps(self.svc.status()) if command == "status" else self.svc.command(command.split())
+
+    def gaze(self, command: str) -> str:
+        return "ok"
+
+    def explorer(self, command: str) -> str:
+        return "ok"
+
+
+def test_load_dataset_retrains_in_its_own_state_which_the_manager_does_not_take_for_training(extractor, tmp_path):
+    from r1det.manager.dialogue import Dialogue
+
+    svc, out = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    assert svc.command(["save", "dataset", "d1"]).startswith("ok saved dataset d1")
+    assert svc.command(["load", "dataset", "d1"]) == "ok loaded dataset d1; retraining every class from it"
+    st = svc.status()
+    assert (st["state"], st["busy"], st["collecting"]) == ("retrain", "retrain", None)  # was "train": a teaching
+    assert svc.command(["train", "cup"]) == "fail busy: retrain in progress; wait until the state is inference"
+    assert svc.command(["list", "classes"]) == "ok red"
+    manager = Dialogue(InProcessServices(svc))
+    reply = manager.handle("Have a look at this mug!")
+    assert not reply.ok and "retrain in progress" in reply.text and manager.state == "inference"
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert svc.status()["classes"] == ["red"] and svc.status()["last_error"] == ""
+    assert manager.handle("Have a look at this mug!").ok and manager.state == "supervised_train"
+    assert svc.status()["state"] == "train" and svc.status()["collecting"]["label"] == "mug"
+
+
+def test_busy_replies_in_each_state_of_the_running_service(extractor, tmp_path):
+    svc, _ = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    assert svc.command(["save", "dataset", "d1"]).startswith("ok")
+    now = [0.0]
+    svc.clock = lambda: now[0]
+    assert svc.command(["train", "mug"]).startswith("ok")  # train: collecting
+    assert svc.command(["forget", "all"]) == "fail busy: learning mug; wait until the state is inference"
+    assert svc.command(["load", "model", "last"]) == "fail busy: learning mug; wait until the state is inference"
+    assert svc.command(["set", "nms_iou", "0.4"]) == "ok nms_iou = 0.4"
+    now[0] = svc.config.train_timeout + 1
+    svc.work(timeout=0.01)  # no blob came: the teaching times out
+    assert svc.status()["state"] == "inference"
+    assert svc.command(["start", "refinement"]).startswith("ok refining")  # refine
+    assert svc.command(["train", "cup"]) == "fail refining: stop refinement first"
+    assert svc.command(["start", "refinement"]) == "ok already refining"
+    rng = np.random.default_rng(9)
+    img, boxes = draw("red", rng)
+    svc.on_image(400, time.time(), img)
+    assert svc.work()
+    assert svc.on_annotation(400, boxes["red"][None], ["red"])
+    assert svc.command(["stop", "refinement"]) == "ok updating the model with 1 annotated frames"  # refine update
+    st = svc.status()
+    assert (st["state"], st["busy"], st["refine"]["annotated"]) == ("refine", "refine", 0)
+    for words in (["train", "cup"], ["forget", "red"], ["start", "refinement"], ["save", "model", "m"]):
+        assert svc.command(words) == "fail busy: refine in progress; wait until the state is inference"
+    assert not svc.on_annotation(400, boxes["red"][None], ["red"])  # annotations end with the round
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert svc.command(["stop", "refinement"]) == "fail I am not refining now"
+    assert svc.command(["load", "dataset", "d1"]).startswith("ok loaded dataset d1")  # retrain
+    assert svc.command(["stop", "refinement"]) == "fail busy: retrain in progress; wait until the state is inference"
+
+
+def test_annotated_frames_are_extracted_as_they_arrive(extractor, tmp_path):
+    svc, out = make(extractor, tmp_path)
+    teach(svc, "red", 1, 0)
+    assert svc.command(["start", "refinement"]).startswith("ok refining")
+    rng = np.random.default_rng(5)
+    step = svc.detector.config.extract_batch_size
+    for seq in range(600, 600 + step):
+        img, boxes = draw("green", rng, others=("red",))
+        svc.on_image(seq, time.time(), img)
+        assert svc.work() and out.refined[-1] == seq
+        assert svc.on_annotation(seq, np.stack([boxes["green"], boxes["red"]]), ["green", "red"])
+    assert svc.on_annotation(600, np.stack([boxes["green"]]), ["green"])  # annotated again: replaces the first
+    calls, scored = extractor.calls, svc.status()["frames_scored"]
+    img, boxes = draw("green", rng, others=("red",))
+    svc.on_image(700, time.time(), img)
+    assert svc.work()  # a full batch of annotated frames waits: extracted before the next frame is scored
+    assert extractor.calls == calls + 1 and svc.status()["frames_scored"] == scored
+    assert svc.work() and svc.status()["frames_scored"] == scored + 1 and out.refined[-1] == 700  # then the frame
+    assert svc.on_annotation(700, np.stack([boxes["green"]]), ["green"])
+    assert not svc.work(timeout=0.01)  # one annotated frame left: less than a batch, kept for the end
+    calls = extractor.calls
+    assert svc.command(["stop", "refinement"]) == f"ok updating the model with {step + 1} annotated frames"
+    while svc.status()["state"] != "inference":
+        svc.work(timeout=0.05)
+    assert extractor.calls == calls + 1  # only the last frame was extracted at the end
+    refined = [f for f in svc.detector.dataset.frames if f.source == "refine"]
+    assert len(refined) == step + 1 and refined[0].gt_labels == ["green"]  # the replaced annotation, in its place
+    assert svc.status()["classes"] == ["red", "green"] and svc.status()["last_error"] == ""
