@@ -1,8 +1,8 @@
 """What the on-line detector needs from the off-line stage (backbone + RPN + RoI feature head).
 
 The off-line extractor (class ``FeatureExtractor`` in ``r1det/detection/offline/extractor.py``) implements
-this protocol, ``ProposalFeatures``; the on-line detector (``online/detector.py``) only talks to it through these members, so tests
-can inject a small one.
+this protocol, ``ProposalFeatures``; the on-line detector (``online/detector.py``) only talks to it through
+these members, so tests can inject a small one.
 """
 
 from __future__ import annotations

@@ -156,10 +156,10 @@ class OnlineDetector:
         if len(samples) == 0:
             raise ValueError("refine: the sample list is empty; at least one (image, annotations) pair is expected")
         images, boxes, labels = [], [], []
-        for i, (img, annotations) in enumerate(samples):
+        for i, (img, pairs) in enumerate(samples):
             images.append(_check_image(img, i))
-            names = [_check_label(name) for name, _ in annotations]
-            parsed = [_parse_boxes(box, f"sample {i}") for _, box in annotations]
+            names = [_check_label(name) for name, _ in pairs]
+            parsed = [_parse_boxes(box, f"sample {i}") for _, box in pairs]
             if any(p.shape[0] != 1 for p in parsed):
                 raise ValueError(f"sample {i}: each annotation is expected to be (label, one box [4])")
             boxes.append(torch.cat(parsed) if parsed else torch.zeros(0, 4))

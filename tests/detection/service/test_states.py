@@ -9,19 +9,19 @@ import pytest
 from r1det.detection.service.states import COMMANDS, EVENTS, DetectorSpec, DetectorStates
 from r1det.manager import dialogue
 
-BUSY_TRAIN = "busy: learning mug; wait until the state is inference"
-BUSY_REFINE = "busy: refine in progress; wait until the state is inference"
-BUSY_RETRAIN = "busy: retrain in progress; wait until the state is inference"
+TRAIN = "busy: learning mug; wait until the state is inference"
+UPDATE = "busy: refine in progress; wait until the state is inference"
+RETRAIN = "busy: retrain in progress; wait until the state is inference"
 A = None  # allowed
 
 #: state -> the reply (after "fail ") to each command of COMMANDS, or A; "start_refinement" with a class known.
 TABLE = {
-    #               train       forget      forget_all  start_ref.  stop_ref.                save        load_model  load_dataset list set
-    "inference":     (A,          A,          A,          A,          "I am not refining now", A,          A,          A,           A,   A),
-    "train":         (BUSY_TRAIN, BUSY_TRAIN, BUSY_TRAIN, BUSY_TRAIN, BUSY_TRAIN,              BUSY_TRAIN, BUSY_TRAIN, BUSY_TRAIN,  A,   A),
-    "refine":        ("refining: stop refinement first", A, A, A,  A,                        A,          A,          A,           A,   A),
-    "refine_update": (BUSY_REFINE, BUSY_REFINE, BUSY_REFINE, BUSY_REFINE, BUSY_REFINE,         BUSY_REFINE, BUSY_REFINE, BUSY_REFINE, A, A),
-    "retrain":       (BUSY_RETRAIN, BUSY_RETRAIN, BUSY_RETRAIN, BUSY_RETRAIN, BUSY_RETRAIN,    BUSY_RETRAIN, BUSY_RETRAIN, BUSY_RETRAIN, A, A),
+    #                train    forget   forget_all start_r. stop_r.  save     load_m.  load_d.  list set
+    "inference":     (A,      A,       A,        A,       "I am not refining now", A, A, A,   A,   A),
+    "train":         (TRAIN,  TRAIN,   TRAIN,    TRAIN,   TRAIN,   TRAIN,   TRAIN,   TRAIN,   A,   A),
+    "refine":        ("refining: stop refinement first", A, A, A, A, A,     A,       A,       A,   A),
+    "refine_update": (UPDATE, UPDATE,  UPDATE,   UPDATE,  UPDATE,  UPDATE,  UPDATE,  UPDATE,  A,   A),
+    "retrain":       (RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, A,   A),
 }
 #: How each state is reached from ``inference``: events fired in order.
 PATH = {
