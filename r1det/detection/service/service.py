@@ -85,6 +85,7 @@ class _Job:
     """Work for the worker: "train" (a collected teaching), "refine" (a finished round) or "retrain"."""
 
     kind: str
+    label: str = ""  # the class taught, or the dataset retrained from
     teaching: TeachingSession | None = None
     refinement: RefinementSession | None = None
 
@@ -172,7 +173,7 @@ class DetectorService:
         with self._lock:
             if self._teaching is teaching and teaching.take_collected(self.clock()):
                 self._states.fire("collected")
-                self._job = _Job("train", teaching=teaching)
+                self._job = _Job("train", teaching.label, teaching=teaching)
                 self._wake.notify_all()
 
     # ------------------------------------------------------------------ worker
@@ -236,7 +237,7 @@ class DetectorService:
 
     def _run_job(self, job: _Job) -> None:
         t0 = time.perf_counter()
-        label = job.teaching.label if job.teaching is not None else ""
+        label = job.label
         try:
             with self._det_lock:
                 if job.teaching is not None:
@@ -352,7 +353,7 @@ class DetectorService:
             with self._lock:
                 self._states.fire(event)
                 self._refinement = None
-                self._job = _Job("retrain")
+                self._job = _Job("retrain", name)
                 self._wake.notify_all()
             return f"ok loaded dataset {name}; retraining every class from it"
         self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)
