@@ -3,6 +3,11 @@
 Bus flags (``--connect``, ``--listen``, ``--namespace``, ``--mode``, ``--bus-config``) follow the
 sub-command (``r1det name list --connect tcp/10.0.0.2:7447``); without them the environment and ``~/.config/r1det/bus.toml`` decide
 (see :mod:`r1det.bus.config`).
+
+Every command and sub-command answers ``-h``/``--help``; help imports neither torch nor MuJoCo (each
+command imports what it needs when it runs). Exit codes: 0 done, 1 failed, 2 wrong call (unknown command,
+bad option or setting, missing file), 3 the bus cannot be joined (is ``r1det server`` running?), 130
+interrupted.
 """
 from __future__ import annotations
 
@@ -11,23 +16,44 @@ import importlib
 import logging
 import os
 import sys
-from typing import Callable
+from typing import Callable, NamedTuple
 
-# Commands implemented elsewhere with their own ``main(argv)``, imported only when used.
-DELEGATED: dict[tuple[str, ...], str] = {
-    ("sim", "catalog"): "r1det.sim.commands:catalog_main",
-    ("sim", "snapshot"): "r1det.sim.commands:snapshot_main",
-    ("bench", "sim"): "r1det.bench.sim:main",
-    ("bench", "bus"): "r1det.bench.bus:main",
-    ("bench", "blobber"): "r1det.bench.blobber:main",
-    ("bench", "detector"): "r1det.bench.detector:main",
-    ("bench", "ablation"): "r1det.bench.detector_ablation:main",
-    ("bench", "falkon"): "r1det.bench.falkon:main",
-    ("pretrain",): "r1det.detection.pretrain.train:main",
-    ("record",): "r1det.tools.recorder:record_main",
-    ("play",): "r1det.tools.recorder:play_main",
-    ("demo",): "r1det.demo:main",
+
+class Delegated(NamedTuple):
+    """A command implemented elsewhere by ``main(argv) -> int``, imported only when it runs."""
+
+    target: str  # "package.module:function"
+    help: str    # one line for the ``--help`` of the command group
+
+
+# Commands implemented elsewhere with their own parser (their ``--help`` is theirs).
+DELEGATED: dict[tuple[str, ...], Delegated] = {
+    ("sim", "catalog"): Delegated("r1det.sim.commands:catalog_main", "list the procedural object catalog"),
+    ("sim", "snapshot"): Delegated("r1det.sim.commands:snapshot_main", "render one annotated picture of a scene"),
+    ("bench", "sim"): Delegated("r1det.bench.sim:main", "simulator frames per second (RGB + depth + ground truth)"),
+    ("bench", "bus"): Delegated("r1det.bench.bus:main", "r1det ports against raw Zenoh: throughput, latency, RPC"),
+    ("bench", "blobber"): Delegated("r1det.bench.blobber:main", "the in-hand box extractor against ground truth"),
+    ("bench", "detector"): Delegated("r1det.bench.detector:main",
+                                     "on-line detector mAP and speed against a fine-tuned Faster R-CNN"),
+    ("bench", "ablation"): Delegated("r1det.bench.detector_ablation:main",
+                                     "on-line detector mAP as its speed settings vary"),
+    ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
+    ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
+                             "train the off-line stage on simulated frames and ship its weights"),
+    ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),
+    ("play",): Delegated("r1det.tools.recorder:play_main", "play a recording back on its ports"),
+    ("demo",): Delegated("r1det.demo:main", "the main demo, headless: the simulated R1 learns one test group"),
 }
+
+#: what each command group is about (the groups are the first words of the two-word DELEGATED commands)
+GROUPS: dict[str, str] = {
+    "bench": "benchmarks (each prints a table and writes JSON)",
+    "sim": "simulator tools",
+}
+
+
+class UsageError(Exception):
+    """A wrong call found after parsing (a bad setting, a missing file): one line, exit code 2."""
 
 
 def _bus_flags() -> argparse.ArgumentParser:
@@ -70,9 +96,6 @@ def cmd_server(args: argparse.Namespace) -> int:
 def cmd_name(args: argparse.Namespace) -> int:
     from r1det.bus import list_ports
 
-    if args.what != "list":
-        print("usage: r1det name list", file=sys.stderr)
-        return 2
     with _node(args, "name") as node:
         ports = [p for p in list_ports(node) if not p.module.startswith(("name-",))]
     rows = [("PORT", "KIND", "TYPE", "MODULE")] + [(p.name, p.kind, p.msg_type, p.module) for p in ports]
@@ -156,29 +179,25 @@ def cmd_module(args: argparse.Namespace) -> int:
     from r1det.modules import load_module_class
 
     cls = load_module_class(args.kind)
-    values = load_section(args.config, args.section or args.kind)
-    values.update(parse_overrides(args.set or []))
-    if args.name:
-        values["name"] = args.name
     try:
+        values = load_section(args.config, args.section or args.kind)
+        values.update(parse_overrides(args.set or []))
+        if args.name:
+            values["name"] = args.name
         config = build_config(cls.Config, values)
-    except (ValueError, TypeError) as e:
-        print(f"error: bad configuration for module {args.kind}: {e}", file=sys.stderr)
-        return 2
-    from r1det.bus import BusError
-
-    try:
-        return run_module(cls, config, bus_config_from(args))
-    except BusError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 3
+    except (ValueError, TypeError, OSError) as e:
+        raise UsageError(f"bad configuration for module {args.kind}: {e}") from None
+    return run_module(cls, config, bus_config_from(args))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from r1det.launcher import Launcher, load_manifest
 
-    manifest = load_manifest(args.manifest)
-    launcher = Launcher(manifest, bus_config_from(args))
+    try:
+        manifest = load_manifest(args.manifest)
+        launcher = Launcher(manifest, bus_config_from(args))
+    except (ValueError, OSError) as e:
+        raise UsageError(str(e)) from None
     return launcher.run(duration=args.duration)
 
 
@@ -187,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     bus = _bus_flags()
     p = argparse.ArgumentParser(prog="r1det",
                                 description="On-line object detection for the R1 robot, over Zenoh ports.")
-    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages (must come first)")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 
     s = sub.add_parser("server", parents=[bus], help="run the bus router (like `yarp server`)")
@@ -225,8 +245,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--count", type=int, default=5)
     s.set_defaults(func=cmd_ping)
 
-    s = sub.add_parser("module", parents=[bus], help="run one module as this process")
-    s.add_argument("kind")
+    s = sub.add_parser("module", parents=[bus], add_help=False, help="run one module as this process",
+                       description="Run one module as this process. `r1det module KIND --help` lists KIND's "
+                                   "settings (for --set and the config file).")
+    s.add_argument("-h", "--help", action=_ModuleHelp, help="show this help message (and KIND's settings) and exit")
+    s.add_argument("kind", metavar="KIND", choices=_module_kinds(), help="one of: %(choices)s")
     s.add_argument("--config", help="TOML file; its [<kind>] table (or --section) configures the module")
     s.add_argument("--section", help="table of the config file to use")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one setting (repeatable)")
@@ -238,24 +261,76 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="stop everything after T seconds")
     s.set_defaults(func=cmd_run)
 
-    for words in DELEGATED:
+    groups: dict[str, argparse._SubParsersAction] = {}
+    for words, entry in DELEGATED.items():
         if len(words) == 1:
-            sub.add_parser(words[0], add_help=False, help=f"see `r1det {words[0]} --help`")
-    for group in sorted({w[0] for w in DELEGATED if len(w) == 2}):
-        g = sub.add_parser(group, add_help=False, help="/".join(w[1] for w in DELEGATED if w[0] == group)
-                           + f": see `r1det {group} <what> --help`")
-        g.add_argument("what", nargs="?")
+            sub.add_parser(words[0], add_help=False, help=entry.help)
+            continue
+        group, what = words
+        if group not in groups:
+            g = sub.add_parser(group, help=GROUPS.get(group, ""), description=GROUPS.get(group),
+                               epilog=f"`r1det {group} WHAT --help` shows the options of each.")
+            groups[group] = g.add_subparsers(dest="what", metavar="WHAT", required=True)
+        groups[group].add_parser(what, add_help=False, help=entry.help)
     return p
 
 
+def _module_kinds() -> list[str]:
+    from r1det.modules import MODULES  # a table of names: imports no module
+
+    return sorted(MODULES)
+
+
+class _ModuleHelp(argparse._HelpAction):
+    """``r1det module --help``; with a kind before it, that module's settings too (this imports the module)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        kind = getattr(namespace, "kind", None)
+        if kind not in _module_kinds():
+            super().__call__(parser, namespace, values, option_string)
+        from r1det.modules import load_module_class
+
+        parser.print_help()
+        print(f"\nsettings of {kind} (--set KEY=VALUE, or the [{kind}] table of --config):")
+        print(settings_table(load_module_class(kind).Config))
+        parser.exit()
+
+
+def settings_table(config_cls: type) -> str:
+    """One line per field of a config dataclass: name, type, default."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(config_cls)
+    rows = []
+    for f in dataclasses.fields(config_cls):
+        if not f.init:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else "(required)")
+        hint = hints.get(f.name, f.type)
+        rows.append((f.name, getattr(hint, "__name__", None) or str(hint).replace("typing.", ""), repr(default)))
+    widths = [max(len(r[i]) for r in rows) for i in range(2)]
+    return "\n".join(f"  {n:<{widths[0]}}  {t:<{widths[1]}}  {d}" for n, t, d in rows)
+
+
 def _delegate(argv: list[str]) -> int | None:
-    """Run a delegated command if argv names one (after leading bus flags are peeled off)."""
-    for words, target in DELEGATED.items():
+    """Run a delegated command if argv starts with its words."""
+    for words, entry in DELEGATED.items():
         if tuple(argv[: len(words)]) == words:
-            mod, _, fn = target.partition(":")
+            mod, _, fn = entry.target.partition(":")
             main: Callable[[list[str]], int] = getattr(importlib.import_module(mod), fn)
             return main(argv[len(words):])
     return None
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("r1det")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -277,11 +352,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
+    except UsageError as e:
+        print(f"r1det {args.cmd}: error: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # `r1det read ... | head`: the reader left; not an error
         sys.stderr.close()
         return 0
+    except Exception as e:
+        from r1det.bus import BusError  # here, not at the top: help must not import Zenoh
+
+        if not isinstance(e, BusError):
+            raise
+        print(f"r1det {args.cmd}: error: {e}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -79,7 +79,7 @@ class SyntheticExtractor:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="r1det bench online-train", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="r1det bench falkon", description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=150, help="frames per class")
     parser.add_argument("--proposals", type=int, default=500, help="proposals per frame")
     parser.add_argument("--dim", type=int, default=1024, help="feature dimension")

@@ -6,6 +6,7 @@ from hypothesis import given, settings, strategies as st
 from r1det.bus import (Annotation, AnnotationRequest, Bottle, DecodeError, Detections, GroundTruth, Image, Joints,
                        decode, encode)
 from r1det.bus import bottle
+from tests.helpers import reframe
 
 
 def roundtrip(msg):
@@ -56,19 +57,6 @@ def test_other_types_roundtrip():
 def test_garbage_and_wrong_type_raise_decode_error(bad):
     with pytest.raises(DecodeError):
         decode(bad, Image)
-
-
-def reframe(payload: bytes, mutate) -> bytes:
-    """Decode a payload's msgpack header, let ``mutate`` change it, and frame it again."""
-    import struct
-
-    import msgpack
-
-    (n,) = struct.unpack_from("<I", payload)
-    header = msgpack.unpackb(payload[4:4 + n])
-    mutate(header)
-    packed = msgpack.packb(header)
-    return struct.pack("<I", len(packed)) + packed + payload[4 + n:]
 
 
 def test_wrong_shape_nan_boxes_and_oversize_rejected():

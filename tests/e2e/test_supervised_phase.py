@@ -16,7 +16,7 @@ import pytest
 
 from r1det.bus import Detections, Image, names
 from r1det.launcher import Launcher, load_manifest
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 TRAIN_FRAMES = 150  # as in the paper and the demo
 

@@ -38,13 +38,3 @@ class RecordingServices:
 
     def sent(self, service: str) -> list[str]:
         return [c for s, c in self.calls if s == service and c != "status"]
-
-
-class Clock:
-    """A settable wall clock (seconds)."""
-
-    def __init__(self, t: float = 1000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t

@@ -8,7 +8,8 @@ import pytest
 from r1det.bus import Detections
 from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply
 from r1det.manager.grammar import Grammar
-from tests.manager.fakes import Clock, RecordingServices
+from tests.helpers import Clock
+from tests.manager.fakes import RecordingServices
 
 
 class Rig:

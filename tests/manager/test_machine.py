@@ -8,7 +8,8 @@ import pytest
 from r1det.bus import Detections
 from r1det.manager.dialogue import Dialogue
 from r1det.manager.machine import MachineSpec, build_machine
-from tests.manager.fakes import Clock, RecordingServices
+from tests.helpers import Clock
+from tests.manager.fakes import RecordingServices
 
 I, S, W = "inference", "supervised_train", "weakly_supervised_train"
 EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",

@@ -3,6 +3,7 @@ import cv2
 import numpy as np
 
 from r1det.bus import Image
+from tests.helpers import drain
 
 
 def test_camera_plays_a_video_file(procs, node, tmp_path):
@@ -26,8 +27,7 @@ def test_camera_plays_a_video_file(procs, node, tmp_path):
         assert col[0] > 150 and col[2] < 80, (m.seq, col)
     client = node.rpc_client("/camera/rpc")
     assert client.call("pause") == "ok paused"
-    while rgb.read(timeout=0.3) is not None:
-        pass
+    drain(rgb, quiet=0.3, what="frames after pause")
     assert rgb.read(timeout=0.5) is None
     assert client.call("resume") == "ok resumed"
     assert rgb.read(timeout=5) is not None

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from r1det.bus import Detections, Joints, connect
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 CENTRE = np.array([159.5, 119.5])  # 320×240 image, 0-based pixel centres
 OBJECT = "mug_10"                  # a small test object: its blob stays within the blobber's area limits

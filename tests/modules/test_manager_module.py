@@ -12,7 +12,7 @@ import json
 import pytest
 
 from r1det.bus import Bottle, connect
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 
 def status(client) -> dict:
@@ -59,7 +59,7 @@ def test_sentences_reach_the_gaze_and_unknown_ones_get_the_list(app, node):
     wait_until(cmd.has_readers, what="manager listens to the command port")
     cmd.write(Bottle.parse("look around"))
     wait_until(lambda: status(gaze)["mode"] == "look-around", 10, what="gaze looking around")
-    assert status(manager)["sentences"] >= 1
+    assert status(manager)["sentences"] == 6  # the five RPC sentences above and the typed one (help is no sentence)
 
 
 def test_missing_modules_fail_clearly_and_training_changes_state(app, node, procs):

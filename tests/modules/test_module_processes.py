@@ -13,22 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from r1det.bus import Detections, Image, RpcError, connect, disconnect, encode, list_ports
-from tests.bus.test_messages import reframe
 from r1det.bus import names
-from tests.conftest import wait_until
-
-
-def make_frames(folder, n=6):
-    """RGB frames with a near rectangle in the depth image that moves 5 px per frame."""
-    import cv2
-
-    folder.mkdir()
-    for i in range(n):
-        cv2.imwrite(str(folder / f"{i:03d}.png"), np.full((240, 320, 3), 20 * i, np.uint8))
-        d = np.full((240, 320), 2.5, np.float32)
-        d[100:140, 100 + 5 * i:150 + 5 * i] = 0.6
-        np.save(folder / f"{i:03d}.depth.npy", d)
-    return folder
+from tests.helpers import drain, make_frames, reframe, wait_until
 
 
 @pytest.fixture
@@ -66,9 +52,7 @@ def test_connect_and_disconnect_on_a_live_system_change_what_arrives(pipeline, n
     out = subprocess.run([sys.executable, "-m", "r1det", "disconnect", "/camera/depthImage:o", "/blobExtractor/depth:i"],
                          env=procs.env, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
-    time.sleep(0.3)  # let detections already in flight arrive, then drain
-    while dets.read(timeout=0.2) is not None:
-        pass
+    drain(dets, quiet=0.5, what="detections after disconnect")  # those already in flight
     assert dets.read(timeout=1.0) is None, "detections still arrive after disconnect"
     out = subprocess.run([sys.executable, "-m", "r1det", "connect", "/camera/depthImage:o", "/blobExtractor/depth:i"],
                          env=procs.env, capture_output=True, text=True, timeout=30)

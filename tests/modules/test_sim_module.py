@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from r1det.bus import GroundTruth, Image, Joints
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 
 @pytest.fixture
@@ -38,9 +38,11 @@ def test_sim_streams_frames_with_matching_seq_and_stamp(sim, node):
     torso = node.in_port("/t/torso:i", Image, strict=True, connect=["/r1sim/torso/rgbImage:o"])
 
     def head_gt(timeout):  # the port carries the head's and the torso's ground truth of each frame
-        while (g := gt.read(timeout=timeout)) is not None and g.camera != "head":
-            pass
-        return g
+        for _ in range(4):  # bounded: the two cameras' messages alternate
+            g = gt.read(timeout=timeout)
+            if g is None or g.camera == "head":
+                return g
+        raise AssertionError("no head ground truth among 4 messages of /r1sim/gt:o")
 
     r, d, t, g = read_frame([rgb.read, depth.read, torso.read, head_gt])
     assert r.stamp == d.stamp == t.stamp == g.stamp

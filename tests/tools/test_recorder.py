@@ -10,8 +10,7 @@ import numpy as np
 
 from r1det.bus import Image, Node, admin
 from r1det.tools.recorder import play
-from tests.modules.test_module_processes import make_frames
-from tests.conftest import wait_until
+from tests.helpers import make_frames, wait_until
 
 
 def test_record_then_play_reproduces_frames(procs, node, bus, tmp_path):

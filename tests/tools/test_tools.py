@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from r1det.bus import Bottle, Detections, Joints, list_ports
-from tests.modules.test_module_processes import make_frames
-from tests.conftest import wait_until
+from tests.helpers import drain, make_frames, wait_until
 
 
 def run_cli(procs, *argv, input=None, timeout=30):
@@ -191,8 +190,7 @@ to = "/blobExtractor/depth:i"
         os.kill(blob_pid, signal.SIGKILL)
         wait_until(lambda: "exited with code -9" in launcher.stdout.readline(), 30, interval=0, what="death reported")
         wait_until(lambda: "restarting blobber" in launcher.stdout.readline(), 30, interval=0, what="restart")
-        while dets.read(timeout=0.2) is not None:
-            pass
+        drain(dets, what="detections of the killed blobber")
         assert dets.read(timeout=30) is not None  # detections flow again after the restart
         kids = _descendants(launcher.pid)
         assert len(kids) >= 3

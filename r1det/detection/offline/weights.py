@@ -9,6 +9,7 @@ statistics and recall measured before saving are those of the shipped model.
 from __future__ import annotations
 
 import io
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,7 +65,10 @@ def load_stage(path: Path) -> LoadedStage:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"off-line stage weights not found at {path}; run `r1det pretrain` to create them")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError, TypeError) as exc:
+        raise ValueError(f"{path} is not an r1det off-line stage file (unreadable: {exc})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not an r1det off-line stage file (expected format {FORMAT!r})")
     if payload.get("format_version") != FORMAT_VERSION:

@@ -156,8 +156,11 @@ def test_weights_round_trip_atomically(tmp_path, backbone):
     with pytest.raises(FileNotFoundError, match="r1det pretrain"):
         load_stage(tmp_path / "missing.pt")
     (tmp_path / "bad.pt").write_bytes(b"not a model")
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match="bad.pt is not an r1det off-line stage file"):
         load_stage(tmp_path / "bad.pt")
+    torch.save({"format": "something else"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="other.pt is not an r1det off-line stage file"):
+        load_stage(tmp_path / "other.pt")
 
 
 def _shipped_or_skip():

@@ -8,23 +8,19 @@ import time
 
 import numpy as np
 import pytest
-import torch
 
 from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.service import DetectorService, DetectorServiceConfig, Outputs
 from r1det.detection.service.store import ModelStore, check_name
 from r1det.detection.service.teaching import Collector, FrameBuffer
 from r1det.module import Module
-from tests.detection.online.test_online_detector import CONFIG, FeatureNormalizer, PatchExtractor, draw
+from tests.detection.fakes import CONFIG, draw, fitted_extractor
+from tests.helpers import Clock, run_until, wait_until
 
 
 @pytest.fixture(scope="module")
 def extractor():
-    ext = PatchExtractor()
-    rng = np.random.default_rng(123)
-    ext.normalizer = FeatureNormalizer().fit(torch.cat([f for _, f in ext.extract(
-        [draw(c, rng)[0] for c in ("red", "blue", "green", None)], "train")]))
-    return ext
+    return fitted_extractor()
 
 
 class Recorder(Outputs):
@@ -42,10 +38,10 @@ class Recorder(Outputs):
         self.refined.append(seq)
 
 
-def make(extractor, tmp_path, **cfg):
+def make(extractor, tmp_path, clock=time.monotonic, **cfg):
     out = Recorder()
     svc = DetectorService(OnlineDetector(extractor, CONFIG), ModelStore(tmp_path / "data"),
-                          DetectorServiceConfig(train_frames=8, min_box_px=4, **cfg), out)
+                          DetectorServiceConfig(train_frames=8, min_box_px=4, **cfg), out, clock=clock)
     return svc, out
 
 
@@ -64,8 +60,7 @@ def teach(svc, colour: str, seed: int, start_seq: int, late_boxes: bool = False)
             svc.on_image(seq, time.time(), img)
             svc.on_box(seq, boxes[colour])
     svc.on_box(start_seq + 500, np.array([1, 1, 20, 20]))  # a box whose frame never came: not used
-    while svc.status()["state"] != "inference":
-        svc.work(timeout=0.05)
+    run_until(lambda: svc.status()["state"] == "inference", lambda: svc.work(timeout=0.05), what="back to inference")
 
 
 def test_teach_by_seq_then_detect_forget_and_reload(extractor, tmp_path):
@@ -95,7 +90,8 @@ def test_teach_by_seq_then_detect_forget_and_reload(extractor, tmp_path):
 
 
 def test_commands_validate_and_refuse_when_busy(extractor, tmp_path):
-    svc, _ = make(extractor, tmp_path, train_timeout=0.3)
+    clock = Clock()
+    svc, _ = make(extractor, tmp_path, clock=clock, train_timeout=0.3)
     assert svc.command(["train"]) == "fail usage: train <label>"
     assert svc.command(["train", "../mug"]).startswith("fail invalid label")
     assert svc.command(["save", "model", "../../etc/x"]).startswith("fail invalid name")
@@ -111,7 +107,7 @@ def test_commands_validate_and_refuse_when_busy(extractor, tmp_path):
     assert svc.command(["train", "mug"]).startswith("ok")
     assert svc.command(["forget", "all"]).startswith("fail busy: learning mug")
     assert svc.command(["train", "cup"]).startswith("fail busy")
-    time.sleep(0.35)
+    clock.t += 0.35
     svc.work(timeout=0.01)  # no blob came: the teaching times out
     st = svc.status()
     assert st["state"] == "inference" and "timed out" in st["last_error"] and st["classes"] == []
@@ -134,13 +130,11 @@ def test_save_load_and_refinement_round(extractor, tmp_path):
         assert svc.on_annotation(seq, np.stack([boxes["green"], boxes["red"]]), ["green", "red"])
     assert not svc.on_annotation(999, np.zeros((1, 4)), ["green"])  # a frame never offered
     assert svc.command(["stop", "refinement"]) == "ok updating the model with 6 annotated frames"
-    while svc.status()["state"] != "inference":
-        svc.work(timeout=0.05)
+    run_until(lambda: svc.status()["state"] == "inference", lambda: svc.work(timeout=0.05), what="back to inference")
     assert svc.status()["classes"] == ["red", "green"]  # an annotator's new label made a class
     # load the earlier dataset: every class is retrained from it (only red)
     assert svc.command(["load", "dataset", "session1"]).startswith("ok loaded dataset session1")
-    while svc.status()["state"] != "inference":
-        svc.work(timeout=0.05)
+    run_until(lambda: svc.status()["state"] == "inference", lambda: svc.work(timeout=0.05), what="back to inference")
     assert svc.command(["load", "model", "m1"]) == "ok loaded model m1: 1 classes"
 
 
@@ -157,9 +151,7 @@ def test_worker_thread_and_rpc_run_concurrently(extractor, tmp_path):
             svc.on_image(seq, time.time(), draw("red", rng)[0])
             assert json.loads(json.dumps(svc.status()))["state"] == "inference"
             time.sleep(0.01)
-        deadline = time.time() + 10
-        while svc.status()["frames_scored"] < 3 and time.time() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: svc.status()["frames_scored"] >= 3, 10, interval=0.02, what="the worker scores 3 frames")
     finally:
         stop.set()
         worker.join(5)
@@ -215,8 +207,7 @@ def test_features_are_extracted_while_frames_are_still_collected(extractor, tmp_
         img, boxes = draw("red", rng)
         svc.on_image(seq, time.time(), img)
         svc.on_box(seq, boxes["red"])
-    while svc.status()["state"] != "inference":
-        svc.work(timeout=0.05)
+    run_until(lambda: svc.status()["state"] == "inference", lambda: svc.work(timeout=0.05), what="back to inference")
     assert extractor.calls == calls + 2  # the other 8 once collected; none extracted twice
     assert svc.status()["learned"][0]["frames"] == 16
     assert sum(f.source == "train:red" for f in svc.detector.dataset.frames) == 16
