@@ -26,6 +26,17 @@ finally:
 """
 
 
+def test_hello_ports_sends_and_reads_its_own_frames(procs):
+    done = subprocess.run([sys.executable, str(EXAMPLES / "hello_ports.py")], env=procs.env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert len(lines) >= 25, lines  # one per frame read back (frames sent before the connection are not)
+    for line in lines:  # "frame 7: red box at x=35..75": the stripe of frame i starts at 5 i
+        seq, x = line.split(":")[0].split()[1], line.split("x=")[1].split("..")
+        assert [int(v) for v in x] == [5 * int(seq), 5 * int(seq) + 40], line
+
+
 def test_my_module_counts_labels_and_answers_rpc(procs, node):
     pub = node.out_port("/t/dets:o", Detections)
     proc = procs.spawn([sys.executable, str(EXAMPLES / "my_module.py"), "--set", "source=/t/dets:o",
