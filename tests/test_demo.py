@@ -5,7 +5,7 @@ import pytest
 
 from r1det.bus import Detections, GroundTruth
 from r1det.demo import BlobQuality
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 
 def blob(seq: int, box: list[float]) -> Detections:
