@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from r1det.bus import Detections, connect
 from tests.helpers import make_frames, wait_until

@@ -11,7 +11,6 @@ import torch
 from torchvision.ops import box_iou
 
 from r1det.detection.offline.extractor import FeatureExtractor as OfflineExtractor
-from r1det.detection.offline.extractor_protocol import FeatureExtractor
 from r1det.detection.online.detector import Detections, OnlineDetector
 from r1det.eval.voc import evaluate_detections
 from tests.detection.fakes import CONFIG, SIZE, PatchExtractor, draw, fitted_extractor, frames
