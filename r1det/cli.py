@@ -13,6 +13,8 @@ import os
 import sys
 from typing import Callable
 
+from r1det.process import prepare_process
+
 # Commands implemented elsewhere with their own ``main(argv)``, imported only when used.
 DELEGATED: dict[tuple[str, ...], str] = {
     ("sim", "catalog"): "r1det.sim.commands:catalog_main",
@@ -259,6 +261,7 @@ def _delegate(argv: list[str]) -> int | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    prepare_process()  # before any command imports mujoco or torch (see r1det.process)
     argv = list(sys.argv[1:] if argv is None else argv)
     verbose = "-v" in argv[:1] or "--verbose" in argv[:1]
     if verbose:

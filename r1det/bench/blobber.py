@@ -1,10 +1,10 @@
 """``r1det bench blobber``: the automatic in-hand box extractor (closest depth blob) against ground truth.
 
-The simulator's teacher holds each of the 21 test objects (``Catalog.test``) through each of the five
+The simulated person holds each of the 21 test objects (``Catalog.test``) through each of the five
 iCubWorld-Transformations motions; every ``--stride`` steps the head camera renders a frame, and
 ``r1det.perception.blob.closest_blob`` gets the depth image only. Its box is compared with the
 simulator's ground-truth box of the held object (from the segmentation render, visible pixels only; the
-teacher's hand and arm are never part of it). The head stays at the scene's home pose (no gaze
+person's hand and arm are never part of it). The head stays at the scene's home pose (no gaze
 tracking), so an object may leave the view partly: frames where it is not visible at all (no
 ground-truth box) are left out and counted.
 
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="r1det bench blobber", description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=40, help="frames per object and motion (default 40)")
     p.add_argument("--stride", type=int, default=3, help="simulation steps (1/30 s) between frames (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed: teacher, motion phases and speeds (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed: the person, motion phases and speeds (default 0)")
     p.add_argument("--size", default="320x240", help="image size WxH (default 320x240)")
     p.add_argument("--noise", type=float, default=0.0, metavar="M",
                    help="add Gaussian depth noise of this many metres (default 0: the simulator's clean depth)")

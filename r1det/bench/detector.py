@@ -34,11 +34,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-# torch and torchvision first: importing torchvision's detection ops (which pulls in triton) after the
-# EGL renderer has started crashes the process on this machine's Mesa.
 import numpy as np
-import torch  # noqa: I001
-import torchvision.models.detection  # noqa: F401
+import torch
 from tqdm import tqdm
 
 from r1det.bench.detector_baseline import BaselineConfig, finetune, last_miss, time_to_reach
@@ -132,7 +129,7 @@ class BenchFrames:
 
 def render_frames(config: DetectorBenchConfig) -> BenchFrames:
     """Render every frame of the benchmark with one simulator (320x240 head camera)."""
-    from r1det.sim import MOTIONS, SimConfig, Simulator  # after torch (see the imports above)
+    from r1det.sim import MOTIONS, SimConfig, Simulator
 
     t0 = time.perf_counter()
     with Simulator(SimConfig(width=320, height=240, seed=config.seed)) as sim:

@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import torch
-import torchvision.ops  # noqa: F401  (before the simulator; see r1det/bench/detector.py)
 
 from r1det.bench.detector import DetectorBenchConfig, learn_classes, render_frames
 from r1det.bench.detector_cache import CachedExtractor

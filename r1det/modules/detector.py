@@ -66,7 +66,6 @@ class DetectorModule(Module):
 
     def configure(self) -> None:
         import torch
-        import torchvision.ops  # noqa: F401  (before anything that may import triton; see docs/online_detection.md)
 
         from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
         from r1det.detection.online.detector import OnlineDetector

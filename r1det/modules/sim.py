@@ -17,31 +17,29 @@ from typing import Any
 import numpy as np
 
 from r1det.bus import GroundTruth, Image, Joints
+from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
-
-HEAD_JOINTS = ("neck_pitch", "neck_yaw")
-TORSO_JOINTS = ("torso_heave", "torso_roll", "torso_pitch", "torso_yaw")
+from r1det.robot import CAMERAS, HEAD_JOINTS, TORSO_JOINTS
+from r1det.sim.config import SimConfig
 
 
 @dataclass(frozen=True)
-class SimModuleConfig(ModuleConfig):
+class SimModuleConfig(ModuleConfig, SimConfig):
+    """The module's ports and pacing, and every :class:`SimConfig` setting (width, height, seed, ...)."""
+
     name: str = "sim"
     period: float = 0.001
     prefix: str = "/r1sim"
-    width: int = 320
-    height: int = 240
-    seed: int = 0
-    catalog_seed: int = 0
     rate: float = 30.0          # frames per wall-clock second; 0 = as fast as possible
     scene: str = ""             # initial scene: "handheld:<object>[:<motion>]" or "table:<group>:<A|B>"
-    cameras: tuple[str, ...] = ("head", "torso")
+    cameras: tuple[str, ...] = CAMERAS
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.rate < 0:
             raise ValueError("rate must be >= 0 frames per second (0: as fast as possible)")
-        if not set(self.cameras) <= {"head", "torso"} or not self.cameras:
-            raise ValueError(f"cameras must be a non-empty subset of head, torso; got {self.cameras}")
+        if not set(self.cameras) <= set(CAMERAS) or not self.cameras:
+            raise ValueError(f"cameras must be a non-empty subset of {', '.join(CAMERAS)}; got {self.cameras}")
 
 
 def parse_scene(words: list[Any]) -> tuple[str, tuple]:
@@ -62,7 +60,7 @@ class SimModule(Module):
     kind = "sim"
     Config = SimModuleConfig
     COMMANDS = {
-        "scene handheld <object> [motion] [seed]": "the teacher shows <object> (motion: rotation2d rotation3d "
+        "scene handheld <object> [motion] [seed]": "a person shows <object> (motion: rotation2d rotation3d "
                                                    "scale translation mixed)",
         "scene table <group> <A|B>": "a test group's objects on the table, arrangement A or B",
         "objects": "list the catalog's objects with split and group",
@@ -73,10 +71,10 @@ class SimModule(Module):
     }
 
     def configure(self) -> None:
-        from r1det.sim import SimConfig, Simulator
+        from r1det.sim import Simulator
 
         cfg = self.config
-        self.sim = Simulator(SimConfig(width=cfg.width, height=cfg.height, seed=cfg.seed, catalog_seed=cfg.catalog_seed))
+        self.sim = Simulator(library_config(SimConfig, cfg))
         p = cfg.prefix
         self.image_out = {cam: (self.node.out_port(f"{p}/{cam}/rgbImage:o", Image),
                                 self.node.out_port(f"{p}/{cam}/depthImage:o", Image)) for cam in cfg.cameras}

@@ -1,24 +1,21 @@
-"""MuJoCo simulation of R1, a human teacher, two rooms and a procedural object catalog.
+"""MuJoCo simulation of R1, a person showing objects, two rooms and a procedural object catalog.
 
-This is the one place that reads the environment for the simulator: ``MUJOCO_GL`` picks MuJoCo's
-OpenGL backend. Headless machines need EGL (or OSMesa), so it defaults to ``egl`` when unset. MuJoCo
-reads the variable when it is first imported; :data:`GL_BACKEND` keeps the choice so that the
-renderer uses it even when ``mujoco`` was imported before ``r1det.sim`` (with the variable unset
-MuJoCo would otherwise pick GLFW, which needs a display).
+Importing the package prepares the process (:func:`r1det.process.prepare_process`: ``MUJOCO_GL``
+defaults to ``egl``, and triton's library is loaded before any OpenGL context, so torch may be imported
+after the simulator has rendered). :data:`GL_BACKEND` is the OpenGL backend the renderers use.
 """
-import os as _os
+from r1det.process import prepare_process as _prepare_process
 
-_os.environ.setdefault("MUJOCO_GL", "egl")
 #: OpenGL backend of the simulator's renderers ("egl", "osmesa", "glfw", ...).
-GL_BACKEND: str = _os.environ["MUJOCO_GL"].strip().lower()
+GL_BACKEND: str = _prepare_process()
 
 from .catalog import Catalog, ObjectInstance  # noqa: E402
-from .config import CAMERAS, JOINT_NAMES, SimConfig  # noqa: E402
-from .frame import CameraFrame, Frame, GtBox  # noqa: E402
+from .config import SimConfig  # noqa: E402
+from .frame import CameraFrame, GtBox, SimFrame  # noqa: E402
 from .motion import MOTIONS  # noqa: E402
 from .simulator import SceneInfo, Simulator  # noqa: E402
 
 __all__ = [
-    "CAMERAS", "GL_BACKEND", "JOINT_NAMES", "MOTIONS", "CameraFrame", "Catalog", "Frame", "GtBox",
-    "ObjectInstance", "SceneInfo", "SimConfig", "Simulator",
+    "GL_BACKEND", "MOTIONS", "CameraFrame", "Catalog", "GtBox", "ObjectInstance", "SceneInfo", "SimConfig",
+    "SimFrame", "Simulator",
 ]

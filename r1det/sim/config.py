@@ -3,12 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: Joint names of the simplified R1, in actuator order.
-JOINT_NAMES: tuple[str, ...] = (
-    "torso_heave", "torso_roll", "torso_pitch", "torso_yaw", "neck_pitch", "neck_yaw",
-)
-#: Camera names.
-CAMERAS: tuple[str, ...] = ("head", "torso")
+from r1det.robot import CAMERA_HFOV_DEG
 
 
 @dataclass(frozen=True)
@@ -18,7 +13,7 @@ class SimConfig:
     Attributes:
         width, height: image size of every camera in pixels (320x240 default, 640x480 selectable; any
             size from 16x16 up to 1280x960 works, the field of view stays ``hfov_deg`` horizontally).
-        seed: seed of scene randomness (teacher look, motion phases, table jitter) when a scene call
+        seed: seed of scene randomness (the person's look, motion phases, table jitter) when a scene call
             passes none of its own.
         catalog_seed: seed of the object catalog (shapes, colours, textures, splits).
         rate_hz: frames per second; ``step()`` advances the simulation by ``1 / rate_hz`` seconds.
@@ -35,7 +30,7 @@ class SimConfig:
     catalog_seed: int = 0
     rate_hz: float = 30.0
     min_visible_px: int = 30
-    hfov_deg: float = 58.0
+    hfov_deg: float = CAMERA_HFOV_DEG
     near_m: float = 0.03
     far_m: float = 12.0
     shadows: bool = False

@@ -9,7 +9,7 @@ import numpy as np
 from r1det.drawing import caption_bar as _caption
 from r1det.drawing import draw_labelled_boxes
 
-from .frame import CameraFrame, Frame, GtBox
+from .frame import CameraFrame, SimFrame, GtBox
 
 
 def colorize_depth(depth: np.ndarray, near_m: float = 0.3, far_m: float = 2.5) -> np.ndarray:
@@ -27,7 +27,7 @@ def draw_boxes(rgb: np.ndarray, boxes: Sequence[GtBox], color: tuple[int, int, i
     return draw_labelled_boxes(rgb, [b.box for b in boxes], [b.label for b in boxes], color)
 
 
-def snapshot_mosaic(frame: Frame, title: str = "") -> np.ndarray:
+def snapshot_mosaic(frame: SimFrame, title: str = "") -> np.ndarray:
     """One picture of a frame: per camera a row with RGB + boxes and colour-mapped depth + boxes.
 
     Returns:

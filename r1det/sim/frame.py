@@ -29,7 +29,7 @@ class CameraFrame:
     Attributes:
         rgb: uint8 [H, W, 3] colour image.
         depth: float32 [H, W] distance along the optical axis in metres (0 where nothing was hit).
-        gt: visible boxes of the scene's catalog objects (the teacher's hand is never part of a box).
+        gt: visible boxes of the scene's catalog objects (the person's hand is never part of a box).
     """
 
     rgb: np.ndarray
@@ -38,7 +38,7 @@ class CameraFrame:
 
 
 @dataclass(frozen=True)
-class Frame:
+class SimFrame:
     """One simulated instant.
 
     Attributes:

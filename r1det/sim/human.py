@@ -1,8 +1,8 @@
-"""The simulated human teacher of hand-held scenes: a capsule figure whose right hand holds the object.
+"""The simulated person of hand-held scenes: a capsule figure whose right hand holds the object.
 
 The torso/legs/head/left arm are one mocap body; the right upper arm, forearm and hand are three more
 mocap bodies placed every frame by two-link inverse kinematics from the shoulder to the hand.
-Teacher frame: on the floor, facing -x (towards the robot at the origin); metres.
+Person frame: on the floor, facing -x (towards the robot at the origin); metres.
 """
 from __future__ import annotations
 
@@ -14,41 +14,41 @@ import numpy as np
 UPPER_ARM_M = 0.31
 FOREARM_M = 0.30
 HAND_RADIUS_M = 0.04
-#: Right shoulder in the teacher frame (x forward toward the robot is -x).
+#: Right shoulder in the person frame (x forward toward the robot is -x).
 SHOULDER = np.array([0.0, 0.2, 1.40])
 
-TEACHER_BODIES = ("teacher_body", "teacher_upper_arm", "teacher_forearm", "teacher_hand")
+HUMAN_BODIES = ("human_body", "human_upper_arm", "human_forearm", "human_hand")
 
 
-def add_teacher(spec: mujoco.MjSpec, group: int) -> None:
-    """Add the teacher's mocap bodies to ``spec`` (geoms in ``group``; colours are set per scene)."""
+def add_human(spec: mujoco.MjSpec, group: int) -> None:
+    """Add the person's mocap bodies to ``spec`` (geoms in ``group``; colours are set per scene)."""
     kw = dict(contype=0, conaffinity=0, group=group)
-    body = spec.worldbody.add_body(name="teacher_body", mocap=True, pos=[2, 0, 0])
-    body.add_geom(name="teacher_torso", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.12, 0.21, 0.3],
+    body = spec.worldbody.add_body(name="human_body", mocap=True, pos=[2, 0, 0])
+    body.add_geom(name="human_torso", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.12, 0.21, 0.3],
                   pos=[0, 0, 1.15], **kw)
-    body.add_geom(name="teacher_hips", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.11, 0.17, 0.1],
+    body.add_geom(name="human_hips", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.11, 0.17, 0.1],
                   pos=[0, 0, 0.88], **kw)
     for side, name in ((1, "r"), (-1, "l")):
-        body.add_geom(name=f"teacher_leg_{name}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.075, 0, 0],
+        body.add_geom(name=f"human_leg_{name}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.075, 0, 0],
                       fromto=[0, side * 0.09, 0.07, 0, side * 0.09, 0.85], **kw)
-        body.add_geom(name=f"teacher_shoe_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.13, 0.055, 0.035],
+        body.add_geom(name=f"human_shoe_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.13, 0.055, 0.035],
                       pos=[-0.05, side * 0.09, 0.035], **kw)
-    body.add_geom(name="teacher_neck", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.05, 0.06, 0],
+    body.add_geom(name="human_neck", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.05, 0.06, 0],
                   pos=[0, 0, 1.47], **kw)
-    body.add_geom(name="teacher_head", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.1, 0.085, 0.115],
+    body.add_geom(name="human_head", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.1, 0.085, 0.115],
                   pos=[0, 0, 1.62], **kw)
-    body.add_geom(name="teacher_hair", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.105, 0.09, 0.08],
+    body.add_geom(name="human_hair", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.105, 0.09, 0.08],
                   pos=[0.02, 0, 1.68], **kw)
-    body.add_geom(name="teacher_arm_l", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.045, 0, 0],
+    body.add_geom(name="human_arm_l", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.045, 0, 0],
                   fromto=[0, -0.24, 1.38, 0.02, -0.27, 0.85], **kw)
-    body.add_geom(name="teacher_hand_l", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.045, 0, 0],
+    body.add_geom(name="human_hand_l", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.045, 0, 0],
                   pos=[0.02, -0.27, 0.8], **kw)
-    for name, length, radius in (("teacher_upper_arm", UPPER_ARM_M, 0.047), ("teacher_forearm", FOREARM_M, 0.04)):
+    for name, length, radius in (("human_upper_arm", UPPER_ARM_M, 0.047), ("human_forearm", FOREARM_M, 0.04)):
         link = spec.worldbody.add_body(name=name, mocap=True, pos=[2, 0, 0])
         link.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[radius, 0, 0],
                       fromto=[0, 0, -length / 2, 0, 0, length / 2], **kw)
-    hand = spec.worldbody.add_body(name="teacher_hand", mocap=True, pos=[2, 0, 0])
-    hand.add_geom(name="teacher_hand", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+    hand = spec.worldbody.add_body(name="human_hand", mocap=True, pos=[2, 0, 0])
+    hand.add_geom(name="human_hand", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID,
                   size=[HAND_RADIUS_M, HAND_RADIUS_M * 0.8, HAND_RADIUS_M * 1.2], **kw)
 
 

@@ -1,7 +1,7 @@
 """Scripted hand-held motions, after the iCubWorld-Transformations sequences.
 
 Each motion is a smooth function of time giving the object's world pose: ``rotation2d`` spins it in
-the image plane (about the axis from the robot to the teacher), ``rotation3d`` turns it about the
+the image plane (about the axis from the robot to the person), ``rotation3d`` turns it about the
 vertical and tilts it (out-of-plane views), ``scale`` moves it toward and away from the robot,
 ``translation`` moves it sideways and up/down, ``mixed`` does all of them at smaller amplitude.
 A small hand tremor is always added.

@@ -1,4 +1,4 @@
-"""The simulator: R1 in a room with a teacher (hand-held scenes) or at a table (table-top scenes)."""
+"""The simulator: R1 in a room with a person showing an object (hand-held scenes) or at a table (table-top)."""
 from __future__ import annotations
 
 import zlib
@@ -8,15 +8,17 @@ from dataclasses import dataclass, field, replace
 import mujoco
 import numpy as np
 
+from r1det.robot import CAMERAS, JOINT_NAMES
+
 from .catalog import Catalog
-from .config import CAMERAS, JOINT_NAMES, SimConfig
-from .frame import CameraFrame, Frame
+from .config import SimConfig
+from .frame import CameraFrame, SimFrame
 from .gt import boxes_from_labels
+from .human import HAND_RADIUS_M, SHOULDER, arm_ik
 from .layout import table_layout
 from .motion import MOTIONS, HandheldMotion
 from .objects import FLAT_CATEGORIES, HIDDEN_GROUP
 from .render import CameraRenderer
-from .human import HAND_RADIUS_M, SHOULDER, arm_ik
 from .world import HANDHELD_GROUP, TABLE_GROUP, TABLE_TOP_Z, build_world
 
 #: Geom group of the catalog objects shown in the current scene.
@@ -64,7 +66,7 @@ class SceneInfo:
 
 
 class Simulator:
-    """MuJoCo world of R1, the catalog objects, a teacher and two rooms.
+    """MuJoCo world of R1, the catalog objects, a person and two rooms.
 
     The model is compiled once (all catalog objects included, hidden); ``scene_*`` calls only move,
     show and hide bodies. One offscreen renderer serves both cameras (same size).
@@ -179,9 +181,9 @@ class Simulator:
         return np.random.default_rng([self.config.seed, int(seed), *key])
 
     def scene_handheld(self, name: str, motion: str = "mixed", seed: int = 0) -> SceneInfo:
-        """The teacher stands in front of the robot holding ``name`` and moves it by ``motion``.
+        """A person stands in front of the robot holding ``name`` and moves it by ``motion``.
 
-        The teacher stands 0.85-1.0 m away; the object is held about 0.33 m in front of the teacher's
+        The person stands 0.85-1.0 m away; the object is held about 0.33 m in front of the person's
         chest (0.5-0.7 m from the robot, 0.4-0.8 m during ``scale``) near eye height, and is the closest
         thing to the head camera. The head starts looking at the object's nominal position.
 
@@ -194,15 +196,15 @@ class Simulator:
         rng = self._rng(seed, 1, inst.index, MOTIONS.index(motion))
         self._set_room("handheld")
         self._show_only([name])
-        teacher_x = rng.uniform(0.85, 1.0)
-        center = np.array([teacher_x - 0.33, rng.uniform(-0.05, 0.05), rng.uniform(1.0, 1.08)])
+        human_x = rng.uniform(0.85, 1.0)
+        center = np.array([human_x - 0.33, rng.uniform(-0.05, 0.05), rng.uniform(1.0, 1.08)])
         base = _R_FLAT_SHOW if inst.category in FLAT_CATEGORIES else np.eye(3)
         yaw = rng.uniform(-0.35, 0.35)
         rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
         self._motion = HandheldMotion(motion, center, _mat2quat(rz @ base), rng)
         self._held = name
-        self._teacher_base = np.array([teacher_x, center[1] - 0.12, 0.0])
-        self._paint_teacher(rng)
+        self._human_base = np.array([human_x, center[1] - 0.12, 0.0])
+        self._paint_human(rng)
         cam = np.array([0.0, 0.0, _NECK_PIVOT_Z]) + _HEAD_CAM_OFFSET
         d = center - cam
         home = {"neck_pitch": float(np.arctan2(-d[2], np.hypot(d[0], d[1]))),
@@ -239,7 +241,7 @@ class Simulator:
         self._show_only(names)
         self._motion, self._held = None, None
         w = self._world
-        for body in w.teacher_mocap.values():
+        for body in w.human_mocap.values():
             self.data.mocap_pos[body] = _PARK
         layout = table_layout([w.geometry[n] for n in names], rng)
         for n, (x, y, yaw) in zip(names, layout):
@@ -257,18 +259,18 @@ class Simulator:
         self._start(home)
         return self.scene
 
-    def _paint_teacher(self, rng: np.random.Generator) -> None:
-        """Random clothes, skin and hair colours for the teacher."""
+    def _paint_human(self, rng: np.random.Generator) -> None:
+        """Random clothes, skin and hair colours for the person."""
         skins = [(0.96, 0.80, 0.69), (0.87, 0.67, 0.52), (0.64, 0.45, 0.33), (0.42, 0.29, 0.2)]
         shirt = rng.uniform(0.1, 0.9, 3)
         trousers = rng.uniform(0.05, 0.4, 3)
         skin = skins[int(rng.integers(0, len(skins)))]
         hair = rng.uniform(0.05, 0.5) * np.array([1.0, 0.8, 0.6])
-        colours = {"teacher_torso": shirt, "teacher_arm_l": shirt, "teacher_upper_arm": shirt,
-                   "teacher_hips": trousers, "teacher_leg_r": trousers, "teacher_leg_l": trousers,
-                   "teacher_shoe_r": (0.1, 0.1, 0.1), "teacher_shoe_l": (0.1, 0.1, 0.1),
-                   "teacher_hair": hair}
-        for gid in self._world.teacher_geoms:
+        colours = {"human_torso": shirt, "human_arm_l": shirt, "human_upper_arm": shirt,
+                   "human_hips": trousers, "human_leg_r": trousers, "human_leg_l": trousers,
+                   "human_shoe_r": (0.1, 0.1, 0.1), "human_shoe_l": (0.1, 0.1, 0.1),
+                   "human_hair": hair}
+        for gid in self._world.human_geoms:
             name = self.model.geom(gid).name
             self.model.geom_rgba[gid, :3] = colours.get(name, skin)
             self.model.geom_rgba[gid, 3] = 1.0
@@ -280,7 +282,7 @@ class Simulator:
         mujoco.mj_forward(self.model, self.data)
 
     def _apply_motion(self) -> None:
-        """Place the held object, the teacher's hand and arm at the current scene time."""
+        """Place the held object, the person's hand and arm at the current scene time."""
         if self._motion is None or self._held is None:
             return
         w, d = self._world, self.data
@@ -293,18 +295,18 @@ class Simulator:
         half = np.abs(r.reshape(3, 3)) @ np.asarray(w.geometry[self._held].half_extents)
         hand = pos + np.array([0.5 * half[0] + HAND_RADIUS_M + 0.004, 0.0, -0.35 * half[2]])
         dx = pos[0] - self._motion.center[0]
-        base = self._teacher_base + np.array([0.6 * dx, 0.0, 0.0])  # the teacher leans with the object
-        tm = w.teacher_mocap
-        d.mocap_pos[tm["teacher_body"]] = base
-        d.mocap_quat[tm["teacher_body"]] = (1, 0, 0, 0)
+        base = self._human_base + np.array([0.6 * dx, 0.0, 0.0])  # the person leans with the object
+        tm = w.human_mocap
+        d.mocap_pos[tm["human_body"]] = base
+        d.mocap_quat[tm["human_body"]] = (1, 0, 0, 0)
         arm = arm_ik(base + SHOULDER, hand)
-        d.mocap_pos[tm["teacher_upper_arm"]], d.mocap_quat[tm["teacher_upper_arm"]] = arm.upper
-        d.mocap_pos[tm["teacher_forearm"]], d.mocap_quat[tm["teacher_forearm"]] = arm.fore
-        d.mocap_pos[tm["teacher_hand"]] = arm.hand
+        d.mocap_pos[tm["human_upper_arm"]], d.mocap_quat[tm["human_upper_arm"]] = arm.upper
+        d.mocap_pos[tm["human_forearm"]], d.mocap_quat[tm["human_forearm"]] = arm.fore
+        d.mocap_pos[tm["human_hand"]] = arm.hand
 
     # ------------------------------------------------------------------ time
     def step(self) -> None:
-        """Advance physics and the scripted teacher by one frame period (1 / rate_hz seconds)."""
+        """Advance physics and the scripted person by one frame period (1 / rate_hz seconds)."""
         self._t_scene += 1.0 / self.config.rate_hz
         self._apply_motion()
         mujoco.mj_step(self.model, self.data, nstep=self._n_sub)
@@ -321,7 +323,7 @@ class Simulator:
             self.scene_table(call[1], call[2], call[3], call[4])
 
     # ------------------------------------------------------------------ cameras
-    def render(self, cameras: Sequence[str] = ("head",)) -> Frame:
+    def render(self, cameras: Sequence[str] = ("head",)) -> SimFrame:
         """Render the cameras named in ``cameras`` ("head", "torso") with ground truth.
 
         Raises:
@@ -335,7 +337,7 @@ class Simulator:
                                                       self._world.geom_instance)
             gt = boxes_from_labels(label, self._world.instance_names, self.config.min_visible_px)
             cams[name] = CameraFrame(rgb=rgb, depth=depth, gt=gt)
-        frame = Frame(seq=self._seq, stamp=float(self.data.time), cameras=cams, joints=self.joints())
+        frame = SimFrame(seq=self._seq, stamp=float(self.data.time), cameras=cams, joints=self.joints())
         self._seq += 1
         return frame
 

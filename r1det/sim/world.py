@@ -1,7 +1,7 @@
 """Assemble the one MuJoCo model used for every scene.
 
 ``sim/world.xml`` (robot, both rooms, lights, table) is loaded with ``MjSpec``; the code adds what needs
-procedural textures or catalog data: wall posters, the teacher and *every* catalog object (hidden in
+procedural textures or catalog data: wall posters, the person and *every* catalog object (hidden in
 geom group 5, parked under the floor). The model is compiled once per catalog; a scene switch only
 changes geom groups, mocap poses, light switches and colours, so it costs microseconds instead of a
 recompile and a GPU texture upload (see docs/sim.md).
@@ -14,12 +14,14 @@ import cv2
 import mujoco
 import numpy as np
 
+from r1det.robot import CAMERAS, JOINT_NAMES, JOINTS
+
 from .assets import asset_dir
 from .catalog import Catalog
-from .config import CAMERAS, JOINT_NAMES, SimConfig
+from .config import SimConfig
+from .human import HUMAN_BODIES, add_human
 from .meshes import box
 from .objects import ObjectGeometry, add_object
-from .human import TEACHER_BODIES, add_teacher
 from .textures import put_text_fit
 
 HANDHELD_GROUP = 1
@@ -93,8 +95,8 @@ class World:
         object_geoms: instance name -> int array of its geom ids.
         geom_instance: int32 [ngeom] instance index (position in ``instance_names``) or -1.
         instance_names: names of all catalog instances, in catalog order.
-        teacher_mocap: teacher body name -> mocap index.
-        teacher_geoms: geom ids of the teacher (for colours).
+        human_mocap: body name of the person -> mocap index.
+        human_geoms: geom ids of the person (for colours).
         joint_qpos, joint_dof: joint name -> qpos / dof address; actuator: joint name -> actuator id.
         joint_limits: joint name -> (lo, hi).
         camera_id: camera name -> id.
@@ -107,8 +109,8 @@ class World:
     object_geoms: dict[str, np.ndarray]
     geom_instance: np.ndarray
     instance_names: list[str]
-    teacher_mocap: dict[str, int]
-    teacher_geoms: np.ndarray
+    human_mocap: dict[str, int]
+    human_geoms: np.ndarray
     joint_qpos: dict[str, int]
     joint_dof: dict[str, int]
     actuator: dict[str, int]
@@ -123,7 +125,7 @@ def fovy_deg(cfg: SimConfig) -> float:
 
 
 def build_world(catalog: Catalog, cfg: SimConfig) -> World:
-    """Load ``sim/world.xml``, add posters, teacher and all catalog objects, compile."""
+    """Load ``sim/world.xml``, add posters, the person and all catalog objects, compile."""
     spec = mujoco.MjSpec.from_file(str(asset_dir() / "world.xml"))
     spec.visual.global_.offwidth = max(cfg.width, 640)
     spec.visual.global_.offheight = max(cfg.height, 480)
@@ -138,7 +140,7 @@ def build_world(catalog: Catalog, cfg: SimConfig) -> World:
     for cam in spec.cameras:
         cam.fovy = fovy_deg(cfg)
     _add_posters(spec, catalog.seed)
-    add_teacher(spec, HANDHELD_GROUP)
+    add_human(spec, HANDHELD_GROUP)
     geometry = {inst.name: add_object(spec, inst) for inst in catalog.instances}
     model = spec.compile()
     # clip planes are given relative to the model extent
@@ -154,9 +156,8 @@ def build_world(catalog: Catalog, cfg: SimConfig) -> World:
         geom_instance[gids] = k
         object_geoms[name] = gids
         object_body[name] = int(model.body_mocapid[bid])
-    teacher_ids = [model.body(n).id for n in TEACHER_BODIES]
-    teacher_geoms = np.flatnonzero(np.isin(model.geom_bodyid, teacher_ids))
-    joint_limits = {j: (float(model.joint(j).range[0]), float(model.joint(j).range[1])) for j in JOINT_NAMES}
+    human_ids = [model.body(n).id for n in HUMAN_BODIES]
+    human_geoms = np.flatnonzero(np.isin(model.geom_bodyid, human_ids))
     light_names = [model.light(i).name for i in range(model.nlight)]
     lights = {
         "handheld": np.array([i for i, n in enumerate(light_names) if n.startswith("hh_")], np.int32),
@@ -165,12 +166,12 @@ def build_world(catalog: Catalog, cfg: SimConfig) -> World:
     return World(
         model=model, geometry=geometry, object_body=object_body, object_geoms=object_geoms,
         geom_instance=geom_instance, instance_names=names,
-        teacher_mocap={n: int(model.body_mocapid[model.body(n).id]) for n in TEACHER_BODIES},
-        teacher_geoms=teacher_geoms,
+        human_mocap={n: int(model.body_mocapid[model.body(n).id]) for n in HUMAN_BODIES},
+        human_geoms=human_geoms,
         joint_qpos={j: int(model.joint(j).qposadr[0]) for j in JOINT_NAMES},
         joint_dof={j: int(model.joint(j).dofadr[0]) for j in JOINT_NAMES},
         actuator={j: model.actuator(j).id for j in JOINT_NAMES},
-        joint_limits=joint_limits,
+        joint_limits={j.name: j.limits for j in JOINTS},  # r1.xml's ranges (tests/test_robot.py)
         camera_id={c: model.camera(c).id for c in CAMERAS},
         lights=lights,
     )

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from r1det.sim import CameraFrame, Frame, GtBox
+from r1det.sim import CameraFrame, SimFrame, GtBox
 from r1det.sim.draw import colorize_depth, draw_boxes, snapshot_mosaic
 
 
@@ -32,6 +32,6 @@ def test_colorize_depth():
 
 def test_mosaic_layout():
     cam = CameraFrame(rgb=np.zeros((24, 32, 3), np.uint8), depth=np.ones((24, 32), np.float32), gt=[])
-    frame = Frame(seq=0, stamp=0.0, cameras={"head": cam, "torso": cam}, joints={})
+    frame = SimFrame(seq=0, stamp=0.0, cameras={"head": cam, "torso": cam}, joints={})
     assert snapshot_mosaic(frame).shape == (2 * (24 + 22), 64, 3)
     assert snapshot_mosaic(frame, "title").shape == (22 + 2 * (24 + 22), 64, 3)

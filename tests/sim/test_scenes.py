@@ -47,10 +47,10 @@ def test_thin_held_objects_stay_in_front_of_the_hand(sim, motion):
             assert sim.render_labels("head")[iy, ix] == names.index(name), (name, motion)
 
 
-def test_teacher_distance(sim):
+def test_person_distance(sim):
     for seed in range(4):
         sim.scene_handheld("mug_0", "scale", seed=seed)
-        body = sim.data.mocap_pos[sim._world.teacher_mocap["teacher_body"]]
+        body = sim.data.mocap_pos[sim._world.human_mocap["human_body"]]
         assert 0.8 <= body[0] <= 1.0
         obj, _ = sim.object_pose("mug_0")
         assert 0.45 <= obj[0] <= 0.75
