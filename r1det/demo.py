@@ -27,9 +27,9 @@ import time
 
 import numpy as np
 
+from r1det.boxes import pair_iou
 from r1det.bus import Detections, GroundTruth, SeqJoin
 from r1det.bus.config import data_home, load_bus_config
-from r1det.eval.voc import box_iou_np
 from r1det.launcher import Launcher, load_manifest
 
 
@@ -70,7 +70,7 @@ class BlobQuality:
                 while (r := self.rois.read(timeout=0)) is not None:
                     if self.obj:
                         pairs.append(self.join.put("blob", r.image_seq, r.boxes[0]))
-                self._ious += [float(box_iou_np(b[None], t[None])[0, 0]) for t, b in filter(None, pairs)]
+                self._ious += [pair_iou(b, t) for t, b in filter(None, pairs)]
 
     def close(self) -> None:
         self._stop.set()

@@ -26,21 +26,11 @@ from typing import Any
 
 import numpy as np
 
+from r1det.boxes import pair_iou
 from r1det.perception.blob import BlobConfig, closest_blob
 
 IOU_THRESHOLD = 0.7
 TARGET_FRAC = 0.90
-
-
-def box_iou(a: tuple[float, ...] | None, b: tuple[float, ...]) -> float:
-    """IoU of two (x1, y1, x2, y2) pixel boxes (x2, y2 exclusive); 0 when ``a`` is None."""
-    if a is None:
-        return 0.0
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def _stats(ious: list[float], found: int) -> dict[str, float]:
@@ -96,7 +86,7 @@ def run(frames: int, stride: int, seed: int, cfg: BlobConfig, width: int = 320, 
                 blob = closest_blob(depth, cfg)
                 times.append(time.perf_counter() - t0)
                 box = blob.box if blob is not None else None
-                iou = box_iou(box, gt)
+                iou = pair_iou(box, gt)
                 ious.append(iou)
                 found += blob is not None
                 if keep_examples:

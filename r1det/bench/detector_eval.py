@@ -11,8 +11,9 @@ from collections.abc import Collection, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from r1det.boxes import iou as box_iou
 from r1det.detection.pretrain.data import LabelledFrame
-from r1det.eval.voc import VocResult, box_iou_np, evaluate_detections
+from r1det.eval.voc import VocResult, evaluate_detections
 
 __all__ = ["Dets", "predict_online", "keep_labels", "score", "top1_breakdown"]
 
@@ -78,7 +79,7 @@ def top1_breakdown(dets: Sequence[Dets], frames: Sequence[LabelledFrame], iou: f
             counts["wrong_label"] += 1
             continue
         gt = f.boxes.reshape(-1, 4)[[lab == labels[k] for lab in f.labels]]
-        good = box_iou_np(np.asarray(boxes, np.float64).reshape(-1, 4)[k:k + 1], gt.astype(np.float64)).max() >= iou
+        good = box_iou(np.asarray(boxes).reshape(-1, 4)[k:k + 1], gt).max() >= iou
         counts["correct" if good else "right_label_bad_box"] += 1
     n = max(1, len(frames))
     return {key: v / n for key, v in counts.items()}

@@ -20,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["VocResult", "voc_ap11", "box_iou_np", "evaluate_detections", "RECALL_THRESHOLDS"]
+from r1det.boxes import iou as box_iou
+
+__all__ = ["VocResult", "voc_ap11", "evaluate_detections", "RECALL_THRESHOLDS"]
 
 # k/10 computed exactly (np.arange(0, 1.1, 0.1) would give 0.30000000000000004 and miss recall 0.3).
 RECALL_THRESHOLDS = np.arange(11) / 10.0
@@ -52,17 +54,6 @@ def voc_ap11(recall: np.ndarray, precision: np.ndarray) -> float:
         above = precision[recall >= t]
         total += float(above.max()) if above.size else 0.0
     return total / len(RECALL_THRESHOLDS)
-
-
-def box_iou_np(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of xyxy boxes a [N, 4] and b [M, 4] in continuous coordinates -> [N, M]."""
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.clip(rb - lt, 0.0, None).prod(axis=2)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def _as_boxes(x: Any, what: str) -> np.ndarray:
@@ -136,7 +127,7 @@ def _class_ap(cls: Hashable, dets: list, gts: list, iou_threshold: float, n_pos:
         if not sel.any():
             continue
         g_sel = np.array([label == cls for label in g_labels], dtype=bool)
-        iou = box_iou_np(d_boxes[sel], g_boxes[g_sel])  # [k, g]
+        iou = box_iou(d_boxes[sel], g_boxes[g_sel])  # [k, g]
         scores.append(d_scores[sel])
         image_of.append(np.full(int(sel.sum()), i))
         if iou.shape[1]:

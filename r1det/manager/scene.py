@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from r1det.boxes import centre, centres as box_centres
 from r1det.perception.gaze import pick_box
 
 
@@ -32,7 +33,7 @@ def centre_detection(boxes: np.ndarray, scores: np.ndarray, labels: list[str], w
         raise ValueError(f"expected a positive image size and radius >= 0, got {width}x{height}, {radius}")
     boxes, scores = _check(boxes, scores, labels)
     cx, cy = (width - 1) / 2, (height - 1) / 2
-    centres = np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)  # [N, 2]
+    centres = box_centres(boxes)  # [N, 2]
     contains = (boxes[:, 0] <= cx) & (cx <= boxes[:, 2]) & (boxes[:, 1] <= cy) & (cy <= boxes[:, 3])
     close = np.hypot(centres[:, 0] - cx, centres[:, 1] - cy) <= radius * width
     near = np.flatnonzero(contains | close)
@@ -50,5 +51,5 @@ def locate(boxes: np.ndarray, scores: np.ndarray, labels: list[str], label: str,
     i = pick_box(boxes, scores, labels, label)
     if i is None:
         return None
-    u = (boxes[i, 0] + boxes[i, 2]) / 2
+    u, _ = centre(boxes[i])
     return "left" if u < width / 3 else "right" if u > 2 * width / 3 else "centre"

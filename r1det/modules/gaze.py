@@ -21,10 +21,11 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from r1det.boxes import centre
 from r1det.bus import Detections, Joints
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
-from r1det.perception.gaze import GazeConfig, HeadPose, PoseHistory, box_centre, pick_box, scan_pose, servo_target
+from r1det.perception.gaze import GazeConfig, HeadPose, PoseHistory, pick_box, scan_pose, servo_target
 
 MODES = ("stop", "home", "track-blob", "look", "look-around")
 _HISTORY = 120  # head poses kept by frame seq (4 s at 30 fps): enough for the blob/detector latency
@@ -87,11 +88,11 @@ class GazeModule(Module):
 
     # ------------------------------------------------------------ inputs
     def on_joints(self, msg: Joints) -> None:
-        j = msg.as_dict()
-        if "neck_pitch" not in j or "neck_yaw" not in j:
+        pose = HeadPose.from_joints(msg.as_dict())
+        if pose is None:
             return
-        self.pose = HeadPose(j["neck_pitch"], j["neck_yaw"])
-        self.poses.add(msg.seq, self.pose)
+        self.pose = pose
+        self.poses.add(msg.seq, pose)
 
     # ------------------------------------------------------------ modes
     def set_mode(self, mode: str, label: str | None = None) -> None:
@@ -109,7 +110,7 @@ class GazeModule(Module):
             pose = self.poses.pose_of(source, msg.image_seq)  # the pose of the box's frame
             if pose is not None:
                 self.last_seen, self.lost = now, False
-                u, v = box_centre(msg.boxes[i])
+                u, v = centre(msg.boxes[i])
                 step = servo_target(u, v, pose, self.gaze_cfg)
                 self.servo_steps += 1
                 if step is not None:
@@ -136,7 +137,8 @@ class GazeModule(Module):
         if self.mode != "stop" and self.target is not None:
             # re-sent every period: the head port keeps only the latest target, and a late
             # connection (or a restarted simulator) still gets the current one
-            self.cmd_out.write(Joints(names=["neck_pitch", "neck_yaw"], positions=[self.target.pitch, self.target.yaw]))
+            cmd = self.target.as_joints()
+            self.cmd_out.write(Joints(names=list(cmd), positions=list(cmd.values())))
             self.commands_sent += 1
 
     # ------------------------------------------------------------ rpc

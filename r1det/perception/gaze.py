@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from r1det.bus.seqjoin import SeqJoin
+from r1det.robot import CAMERA_HFOV_DEG, JOINT, NECK_PITCH, NECK_YAW
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,15 @@ class HeadPose:
     yaw: float
 
     def as_joints(self) -> dict[str, float]:
-        return {"neck_pitch": self.pitch, "neck_yaw": self.yaw}
+        """Joint name -> radians, as in a ``Joints`` message."""
+        return {NECK_PITCH: self.pitch, NECK_YAW: self.yaw}
+
+    @classmethod
+    def from_joints(cls, joints: Mapping[str, float]) -> "HeadPose | None":
+        """The head pose in a joint name -> radians mapping, or None when it lacks a neck joint."""
+        if NECK_PITCH not in joints or NECK_YAW not in joints:
+            return None
+        return cls(float(joints[NECK_PITCH]), float(joints[NECK_YAW]))
 
     def distance(self, other: "HeadPose") -> float:
         """Largest of the two angle differences, radians."""
@@ -51,18 +60,19 @@ class GazeConfig:
         gain: fraction of the angle error corrected per command (0 < gain <= 1).
         dead_band_deg: no command while both angle errors are below this, degrees.
         max_step_deg: largest change of one command per joint, degrees (keeps motion smooth).
-        pitch_limits_deg, yaw_limits_deg: (low, high) neck limits in degrees (R1: −30…+50, ±80).
+        pitch_limits_deg, yaw_limits_deg: (low, high) neck limits in degrees (R1's, from
+            :mod:`r1det.robot`: −30…+50, ±80).
     """
 
     width: int = 320
     height: int = 240
-    hfov_deg: float = 58.0
+    hfov_deg: float = CAMERA_HFOV_DEG
     fx: float = 0.0
     gain: float = 0.6
     dead_band_deg: float = 1.5
     max_step_deg: float = 15.0
-    pitch_limits_deg: tuple[float, float] = (-30.0, 50.0)
-    yaw_limits_deg: tuple[float, float] = (-80.0, 80.0)
+    pitch_limits_deg: tuple[float, float] = JOINT[NECK_PITCH].range
+    yaw_limits_deg: tuple[float, float] = JOINT[NECK_YAW].range
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
@@ -91,12 +101,6 @@ def focal_from_hfov(width: int, hfov_deg: float) -> float:
     if width <= 0 or not 0 < hfov_deg < 180:
         raise ValueError(f"expected width > 0 and 0 < hfov_deg < 180, got {width}, {hfov_deg}")
     return (width / 2) / math.tan(math.radians(hfov_deg) / 2)
-
-
-def box_centre(box: np.ndarray | tuple[float, float, float, float]) -> tuple[float, float]:
-    """Centre (u, v) in pixels of an (x1, y1, x2, y2) box."""
-    x1, y1, x2, y2 = (float(c) for c in box)
-    return (x1 + x2) / 2, (y1 + y2) / 2
 
 
 def pixel_to_angle_error(u: float, v: float, cfg: GazeConfig) -> HeadPose:

@@ -10,7 +10,8 @@ import pytest
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from r1det.eval.voc import RECALL_THRESHOLDS, box_iou_np, evaluate_detections, voc_ap11
+from r1det.boxes import iou as box_iou
+from r1det.eval.voc import RECALL_THRESHOLDS, evaluate_detections, voc_ap11
 
 A = [0.0, 0.0, 10.0, 10.0]
 B = [20.0, 20.0, 30.0, 30.0]
@@ -99,7 +100,7 @@ def test_iou_threshold_and_torch_input():
     assert r.map == 1.0
     r = evaluate_detections([det([half], [0.9], ["a"])], [gt([A], ["a"])], iou_threshold=0.6)
     assert r.map == 0.0
-    assert box_iou_np(np.zeros((0, 4)), np.array([A])).shape == (0, 1)
+    assert box_iou(np.zeros((0, 4)), np.array([A])).shape == (0, 1)
 
 
 def test_errors():

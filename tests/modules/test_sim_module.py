@@ -90,3 +90,17 @@ def test_sim_rpc_scenes_and_errors(sim, node):
     status = json.loads(client.call("status")[3:])
     assert status["paused"] and status["scene"]["kind"] == "table"
     assert client.call("resume") == "ok resumed" and client.call("reset") == "ok reset"
+
+
+def test_the_module_config_is_a_sim_config():
+    """Every simulator setting is a module setting, checked by SimConfig's own rules."""
+    from r1det.config import library_config
+    from r1det.modules.sim import SimModuleConfig
+    from r1det.sim import SimConfig
+
+    cfg = SimModuleConfig(width=640, height=480, min_visible_px=50, rate=0)
+    assert library_config(SimConfig, cfg) == SimConfig(width=640, height=480, min_visible_px=50)
+    with pytest.raises(ValueError, match="image size"):
+        SimModuleConfig(width=5000)
+    with pytest.raises(ValueError, match="cameras"):
+        SimModuleConfig(cameras=("head", "belly"))

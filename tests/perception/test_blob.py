@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from r1det.bench.blobber import box_iou
+from r1det.boxes import pair_iou
 from r1det.perception.blob import BlobConfig, closest_blob, plateau_cut
 
 H, W = 240, 320
@@ -80,7 +80,7 @@ def test_receding_arm_behind_the_object_is_cut_off():
     assert 0.02 <= b.margin <= 0.04
     # the old fixed 0.12 m margin keeps ~45 px of arm: IoU with the object's box far below 0.7
     old = closest_blob(d, BlobConfig(min_margin=0.12, depth_margin=0.12))
-    assert box_iou(old.box, (100, 100, 140, 140)) < 0.6
+    assert pair_iou(old.box, (100, 100, 140, 140)) < 0.6
 
 
 def test_deep_object_is_not_cut_early():
@@ -135,7 +135,7 @@ def _score(frames, cfg):
     ious = []
     for _, _, depth, gt in frames:
         b = closest_blob(depth, cfg)
-        ious.append(box_iou(b.box if b else None, gt))
+        ious.append(pair_iou(b.box if b else None, gt))
     return np.asarray(ious)
 
 
