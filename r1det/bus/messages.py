@@ -17,6 +17,7 @@ Decoded arrays are read-only views on the received bytes (no copy); ``.copy()`` 
 from __future__ import annotations
 
 import math
+import numbers
 import struct
 import time
 from dataclasses import dataclass, field
@@ -78,6 +79,15 @@ def _check_boxes(b: np.ndarray, what: str) -> None:
         raise DecodeError(f"{what}: boxes must be N×4, got {b.shape}")
     if b.size and (not np.isfinite(b).all() or (b[:, 2] < b[:, 0]).any() or (b[:, 3] < b[:, 1]).any()):
         raise DecodeError(f"{what}: boxes must be finite [x1, y1, x2, y2] with x1 <= x2, y1 <= y2")
+
+
+def _image_size(width: Any, height: Any, what: str) -> tuple[int, int]:
+    """An image size in pixels as two ints: both positive, or both 0 (unknown); raises ValueError."""
+    ok = all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 0 for v in (width, height))
+    if not ok or (width == 0) != (height == 0):
+        raise ValueError(f"{what}: width and height must be integers, both > 0 or both 0 (unknown), "
+                         f"got {width!r} x {height!r}")
+    return int(width), int(height)
 
 
 def _str_list(v: Any, what: str) -> list[str]:
@@ -201,7 +211,9 @@ class Image(Message):
 @dataclass(eq=False)
 class Detections(Message):
     """Boxes found on one image. boxes: float32 [N, 4] (x1, y1, x2, y2) 0-based pixels;
-    scores: float32 [N]; labels: N class names; classes: the detector's full class list."""
+    scores: float32 [N]; labels: N class names; classes: the detector's full class list;
+    width, height: size in pixels of the image the boxes are on (0, 0: not known, as in messages from
+    senders written before the fields existed; readers then fall back to their configured size)."""
 
     TYPE: ClassVar[str] = "Detections"
     image_seq: int = -1
@@ -209,6 +221,8 @@ class Detections(Message):
     scores: np.ndarray = field(default_factory=lambda: np.zeros((0,), np.float32))
     labels: list[str] = field(default_factory=list)
     classes: list[str] = field(default_factory=list)
+    width: int = 0
+    height: int = 0
 
     def __post_init__(self) -> None:
         self.boxes = _boxes(self.boxes)
@@ -218,11 +232,17 @@ class Detections(Message):
                 f"Detections: {len(self.boxes)} boxes, {len(self.scores)} scores and "
                 f"{len(self.labels)} labels must have the same length"
             )
+        self.width, self.height = _image_size(self.width, self.height, "Detections")
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        """(width, height) of the image in pixels, or None when the sender did not say."""
+        return (self.width, self.height) if self.width else None
 
     def _body(self) -> dict[str, Any]:
         return {"image_seq": self.image_seq, "boxes": _pack_array(self.boxes, "float32"),
                 "scores": _pack_array(self.scores, "float32"), "labels": list(self.labels),
-                "classes": list(self.classes)}
+                "classes": list(self.classes), "width": self.width, "height": self.height}
 
     @classmethod
     def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Detections":
@@ -236,7 +256,7 @@ class Detections(Message):
             raise DecodeError("Detections: image_seq must be an integer")
         try:
             return cls(seq, stamp, image_seq, boxes, scores, _str_list(d.get("labels"), "labels"),
-                       _str_list(d.get("classes", []), "classes"))
+                       _str_list(d.get("classes", []), "classes"), d.get("width", 0), d.get("height", 0))
         except ValueError as e:
             raise DecodeError(str(e)) from None
 

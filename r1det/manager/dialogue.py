@@ -72,7 +72,8 @@ class Reply:
 @dataclass(frozen=True)
 class DialogueConfig:
     """Attributes:
-        width, height: size in pixels of the images the detections are on.
+        width, height: image size in pixels assumed for detections that do not carry their own
+            (``Detections.size`` None: senders older than the field).
         centre_radius: "what is this" takes boxes within ``centre_radius * width`` px of the centre.
         max_age: detections older than this (seconds, by their stamp) are not "seen now".
         poll_period: seconds between two detector ``status`` polls in the training states.
@@ -321,8 +322,8 @@ class Dialogue:
         if dets is None:
             self._reply = Reply(False, self.phrase("see_nothing"))
             return
-        i = centre_detection(dets.boxes, dets.scores, dets.labels, self.config.width, self.config.height,
-                             self.config.centre_radius)
+        width, height = dets.size or (self.config.width, self.config.height)
+        i = centre_detection(dets.boxes, dets.scores, dets.labels, width, height, self.config.centre_radius)
         if i is None:
             self._ok("dont_know")
         else:
@@ -330,7 +331,10 @@ class Dialogue:
 
     def locate_label(self, label: str, **_) -> None:
         dets = self._fresh()
-        place = None if dets is None else locate(dets.boxes, dets.scores, dets.labels, label, self.config.width)
+        place = None
+        if dets is not None:
+            width, _ = dets.size or (self.config.width, self.config.height)
+            place = locate(dets.boxes, dets.scores, dets.labels, label, width)
         if place is None:
             self._ok("cannot_see", label)
         elif place == "centre":

@@ -55,7 +55,7 @@ class BlobberModule(Module):
         self.blobs += 1
         self.roi_out.write(Detections(seq=msg.seq, stamp=msg.stamp, image_seq=msg.seq,
                                       boxes=np.asarray([blob.box], np.float32), scores=[1.0],
-                                      labels=["blob"], classes=["blob"]))
+                                      labels=["blob"], classes=["blob"], width=msg.width, height=msg.height))
 
     def respond(self, words: list[Any]) -> str | None:
         if words[0] != "set":

@@ -89,6 +89,7 @@ class DetectorModule(Module):
         self.COMMANDS = DetectorService.COMMANDS
         self.wrong_encoding = 0
         self._seq = 0
+        self._size = (0, 0)  # width, height of the frames received: the size Detections carry
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work_loop, name="detector-worker", daemon=True)
         # every frame is kept (to pair with its blob box); scoring takes the newest
@@ -102,6 +103,7 @@ class DetectorModule(Module):
         if msg.encoding != "rgb8":
             self.wrong_encoding += 1
             return
+        self._size = (msg.width, msg.height)
         self.service.on_image(msg.seq, msg.stamp, msg.data)
 
     def _on_box(self, msg: Detections) -> None:
@@ -130,7 +132,8 @@ class DetectorModule(Module):
         self.dets_out.write(Detections(seq=self._next_seq(), stamp=stamp, image_seq=image_seq,
                                        boxes=dets.boxes.numpy().astype(np.float32),
                                        scores=dets.scores.numpy().astype(np.float32),
-                                       labels=list(dets.labels), classes=list(classes)))
+                                       labels=list(dets.labels), classes=list(classes),
+                                       width=self._size[0], height=self._size[1]))
 
     def _publish_drawn(self, image_seq: int, stamp: float, rgb: np.ndarray, dets) -> None:
         drawn = draw_detections(rgb, dets)
@@ -143,7 +146,8 @@ class DetectorModule(Module):
         self.refine_pred_out.write(Detections(seq=image_seq, stamp=stamp, image_seq=image_seq,
                                               boxes=dets.boxes.numpy().astype(np.float32),
                                               scores=dets.scores.numpy().astype(np.float32),
-                                              labels=list(dets.labels), classes=self.service.detector.classes))
+                                              labels=list(dets.labels), classes=self.service.detector.classes,
+                                              width=w, height=h))
 
     # ------------------------------------------------------------ module
     def respond(self, words: list[Any]) -> str | None:

@@ -111,7 +111,7 @@ class GazeModule(Module):
             if pose is not None:
                 self.last_seen, self.lost = now, False
                 u, v = centre(msg.boxes[i])
-                step = servo_target(u, v, pose, self.gaze_cfg)
+                step = servo_target(u, v, pose, self.gaze_cfg.for_image(msg.size))
                 self.servo_steps += 1
                 if step is not None:
                     self.target = step

@@ -14,6 +14,7 @@ object is near the centre instead of dithering.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from collections.abc import Mapping, Sequence
@@ -54,7 +55,7 @@ class GazeConfig:
     """Camera intrinsics, controller gains and neck limits.
 
     Attributes:
-        width, height: image size in pixels.
+        width, height: image size in pixels (:meth:`for_image` adapts the config to another size).
         hfov_deg: horizontal field of view in degrees; gives ``fx = (width / 2) / tan(hfov / 2)``.
         fx: focal length in pixels (0: from ``hfov_deg``); square pixels, so ``fy = fx``.
         gain: fraction of the angle error corrected per command (0 < gain <= 1).
@@ -94,6 +95,14 @@ class GazeConfig:
     def focal(self) -> float:
         """Focal length in pixels."""
         return self.fx if self.fx > 0 else focal_from_hfov(self.width, self.hfov_deg)
+
+    def for_image(self, size: tuple[int, int] | None) -> "GazeConfig":
+        """This config for images of ``size`` = (width, height) pixels of the same camera (a set ``fx``
+        scales with the width); itself when ``size`` is None (not known) or already its size."""
+        if size is None or size == (self.width, self.height):
+            return self
+        w, h = size
+        return dataclasses.replace(self, width=w, height=h, fx=self.fx * w / self.width)
 
 
 def focal_from_hfov(width: int, hfov_deg: float) -> float:

@@ -71,6 +71,21 @@ def reframe(payload: bytes, mutate) -> bytes:
     return struct.pack("<I", len(packed)) + packed + payload[4 + n:]
 
 
+def test_detections_carry_the_image_size():
+    d = roundtrip(Detections(image_seq=3, boxes=[[1, 2, 30, 40]], scores=[0.9], labels=["mug"], width=640, height=480))
+    assert (d.width, d.height, d.size) == (640, 480, (640, 480))
+    assert roundtrip(Detections(image_seq=1)).size is None  # 0 x 0: not known
+    assert Detections(width=np.int64(320), height=np.int64(240)).width.__class__ is int
+    # a message from a sender that predates the fields decodes with an unknown size
+    old = reframe(encode(Detections(image_seq=2, width=320, height=240)), lambda h: (h.pop("width"), h.pop("height")))
+    assert decode(old, Detections).size is None
+    for w, h in ((640, 0), (-1, 480), (640.0, 480), (True, 1)):
+        with pytest.raises(ValueError, match="width and height"):
+            Detections(width=w, height=h)
+        with pytest.raises(DecodeError, match="width and height"):
+            decode(reframe(encode(Detections()), lambda hd: hd.update(width=w, height=h)), Detections)
+
+
 def test_wrong_shape_nan_boxes_and_oversize_rejected():
     payload = encode(Image.rgb(np.zeros((10, 10, 3), np.uint8)))
     with pytest.raises(DecodeError, match="does not match"):

@@ -6,44 +6,22 @@ measured by ``r1det bench detector`` (per-class AP in docs/benchmarks.md), not h
 """
 from __future__ import annotations
 
-import dataclasses
-import io
-import json
 import signal
 import time
 
 import pytest
 
 from r1det.bus import Detections, Image, names
-from r1det.launcher import Launcher, load_manifest
 from tests.conftest import wait_until
+from tests.e2e.conftest import launch_demo, status
 
 TRAIN_FRAMES = 150  # as in the paper and the demo
 
 
-def status(client) -> dict:
-    reply = client.call("status")
-    assert reply.startswith("ok "), reply
-    return json.loads(reply[3:])
-
-
-def overrides(manifest, **by_name):
-    mods = tuple(dataclasses.replace(m, config={**m.config, **by_name.get(m.name, {})}) for m in manifest.modules)
-    return dataclasses.replace(manifest, modules=mods)
-
-
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
-    monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
-    monkeypatch.setenv("MUJOCO_GL", "egl")
-    manifest = overrides(load_manifest("demo"), detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0},
-                         manager={"poll_period": 0.2, "train_timeout": 120.0})
-    launcher = Launcher(manifest, bus, out=io.StringIO(), start_timeout=180)
-    try:
-        launcher.start()
-        yield launcher
-    finally:
-        launcher.stop()  # also when a module failed to start: no process is left behind
+    yield from launch_demo(bus, tmp_path, monkeypatch, detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0},
+                           manager={"poll_period": 0.2, "train_timeout": 120.0})
 
 
 def taught(manager, sim, obj: str, motion: str, seed: int) -> str:

@@ -18,10 +18,11 @@ class Rig:
         self.dets: Detections | None = None
         self.d = Dialogue(self.services, lambda: self.dets, DialogueConfig(**cfg), clock=self.clock)
 
-    def see(self, boxes, labels, scores=None, classes=None, age=0.0) -> None:
+    def see(self, boxes, labels, scores=None, classes=None, age=0.0, size=(0, 0)) -> None:
         self.dets = Detections(stamp=self.clock.t - age, boxes=np.asarray(boxes, np.float32).reshape(-1, 4),
                                scores=scores if scores is not None else [0.8] * len(labels), labels=labels,
-                               classes=classes if classes is not None else sorted(set(labels)))
+                               classes=classes if classes is not None else sorted(set(labels)),
+                               width=size[0], height=size[1])
 
 
 @pytest.fixture
@@ -137,6 +138,18 @@ def test_where_is(rig):
     assert d.handle("where is the book").text == "The book is in front of me"
     assert d.handle("where is the toy") == Reply(True, "I cannot see the toy")
     assert d.handle("where is the phone") == Reply(False, "I don't know the phone")
+
+
+def test_the_image_size_comes_with_the_detections(rig):
+    """At 640x480 the centre is (319.5, 239.5): a box there is "this", and u = 300 is the middle third.
+    Without a size (an older sender) the configured 320x240 is assumed."""
+    d = rig.d
+    rig.see([[300, 220, 340, 260]], ["mug"], size=(640, 480))
+    assert d.handle("what is this") == Reply(True, "It is the mug")
+    assert d.handle("where is the mug").text == "The mug is in front of me"
+    rig.see([[300, 220, 340, 260]], ["mug"])
+    assert d.handle("what is this") == Reply(True, "I don't know")
+    assert d.handle("where is the mug").text == "The mug is on the right"
 
 
 def test_gaze_sentences(rig):

@@ -156,3 +156,14 @@ def test_pose_history_gives_each_box_the_pose_of_its_frame():
     assert s["blob"]["join"]["matched"] == 2 and s["blob"]["join"]["streams"]["box"]["too_old"] == 1
     dets_poses = s["dets"]["join"]["streams"]["pose"]
     assert dets_poses["evicted"] == 3 and dets_poses["skipped"] == 1 and dets_poses["pending"] == 4  # 1-3 evicted, 4 skipped by the pair at 5
+
+
+def test_config_for_another_image_size():
+    big = CFG.for_image((640, 480))
+    assert (big.width, big.height) == (640, 480) and big.focal == pytest.approx(2 * CFG.focal)
+    assert pixel_to_angle_error(319.5, 239.5, big) == HeadPose(0.0, -0.0)  # the centre of 640x480
+    # the same angle at both sizes: 50 px at 320 wide is 100 px at 640 wide
+    small, large = pixel_to_angle_error(CX + 50, CY, CFG), pixel_to_angle_error(319.5 + 100, 239.5, big)
+    assert small.yaw == pytest.approx(large.yaw)
+    assert CFG.for_image(None) is CFG and CFG.for_image((320, 240)) is CFG
+    assert GazeConfig(fx=300.0).for_image((640, 480)).focal == 600.0

@@ -1,0 +1,34 @@
+"""Helpers of the end-to-end tests: the shipped demo application launched with per-module overrides."""
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+from collections.abc import Iterator
+
+from r1det.launcher import Launcher, load_manifest
+
+
+def status(client) -> dict:
+    """A module's ``status`` reply as a dict."""
+    reply = client.call("status")
+    assert reply.startswith("ok "), reply
+    return json.loads(reply[3:])
+
+
+def overrides(manifest, **by_name):
+    """``manifest`` with module ``name``'s config updated by ``by_name[name]`` (a dict of settings)."""
+    mods = tuple(dataclasses.replace(m, config={**m.config, **by_name.get(m.name, {})}) for m in manifest.modules)
+    return dataclasses.replace(manifest, modules=mods)
+
+
+def launch_demo(bus, tmp_path, monkeypatch, **by_name) -> Iterator[Launcher]:
+    """Start the demo manifest (data under ``tmp_path``) with overrides; yield the launcher; stop it."""
+    monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=io.StringIO(), start_timeout=180)
+    try:
+        launcher.start()
+        yield launcher
+    finally:
+        launcher.stop()  # also when a module failed to start: no process is left behind
