@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import platformdirs
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -161,8 +162,11 @@ def load_bus_config(
 
 
 def data_home(env: Mapping[str, str] | None = None) -> Path:
-    """Where modules keep models and datasets: ``$R1DET_DATA`` or the XDG data dir."""
+    """Where modules keep models and datasets: ``$R1DET_DATA`` if set, else the platform's user data
+    folder from ``platformdirs`` (Linux: ``$XDG_DATA_HOME/r1det``, i.e. ``~/.local/share/r1det``; macOS:
+    ``~/Library/Application Support/r1det``; Windows: ``%LOCALAPPDATA%\\r1det``). ``env`` (default
+    ``os.environ``) is where ``R1DET_DATA`` is looked up; platformdirs reads the process environment."""
     env = os.environ if env is None else env
     if env.get("R1DET_DATA"):
         return Path(env["R1DET_DATA"])
-    return Path(env.get("XDG_DATA_HOME", Path.home() / ".local" / "share")) / "r1det"
+    return platformdirs.user_data_path("r1det", appauthor=False)
