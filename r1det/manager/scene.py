@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from r1det.boxes import centre, centres as box_centres
+from r1det.boxes import centre, centres
 from r1det.perception.gaze import pick_box
 
 
@@ -33,9 +33,9 @@ def centre_detection(boxes: np.ndarray, scores: np.ndarray, labels: list[str], w
         raise ValueError(f"expected a positive image size and radius >= 0, got {width}x{height}, {radius}")
     boxes, scores = _check(boxes, scores, labels)
     cx, cy = (width - 1) / 2, (height - 1) / 2
-    centres = box_centres(boxes)  # [N, 2]
+    mid = centres(boxes)  # [N, 2]
     contains = (boxes[:, 0] <= cx) & (cx <= boxes[:, 2]) & (boxes[:, 1] <= cy) & (cy <= boxes[:, 3])
-    close = np.hypot(centres[:, 0] - cx, centres[:, 1] - cy) <= radius * width
+    close = np.hypot(mid[:, 0] - cx, mid[:, 1] - cy) <= radius * width
     near = np.flatnonzero(contains | close)
     if len(near) == 0:
         return None

@@ -9,7 +9,7 @@ import numpy as np
 from r1det.drawing import caption_bar as _caption
 from r1det.drawing import draw_labelled_boxes
 
-from .frame import CameraFrame, SimFrame, GtBox
+from .frame import CameraFrame, GtBox, SimFrame
 
 
 def colorize_depth(depth: np.ndarray, near_m: float = 0.3, far_m: float = 2.5) -> np.ndarray:

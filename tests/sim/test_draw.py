@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from r1det.sim import CameraFrame, SimFrame, GtBox
+from r1det.sim import CameraFrame, GtBox, SimFrame
 from r1det.sim.draw import colorize_depth, draw_boxes, snapshot_mosaic
 
 
