@@ -18,6 +18,7 @@ import os
 import sys
 from typing import Callable, NamedTuple
 
+from r1det.process import prepare_process
 
 class Delegated(NamedTuple):
     """A command implemented elsewhere by ``main(argv) -> int``, imported only when it runs."""
@@ -334,6 +335,7 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    prepare_process()  # before any command imports mujoco or torch (see r1det.process)
     argv = list(sys.argv[1:] if argv is None else argv)
     verbose = "-v" in argv[:1] or "--verbose" in argv[:1]
     if verbose:

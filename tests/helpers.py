@@ -19,6 +19,9 @@ import numpy as np
 
 T = TypeVar("T")
 
+#: the checkout (the folder that holds ``r1det/`` and ``tests/``)
+ROOT = Path(__file__).resolve().parent.parent
+
 
 # ---------------------------------------------------------------- waiting, bounded
 def wait_until(predicate: Callable[[], T], timeout: float = 20.0, interval: float = 0.05,

@@ -1,10 +1,10 @@
 """``r1det bench blobber``: the automatic in-hand box extractor (closest depth blob) against ground truth.
 
-The simulator's teacher holds each of the 21 test objects (``Catalog.test``) through each of the five
+The simulated person holds each of the 21 test objects (``Catalog.test``) through each of the five
 iCubWorld-Transformations motions; every ``--stride`` steps the head camera renders a frame, and
 ``r1det.perception.blob.closest_blob`` gets the depth image only. Its box is compared with the
 simulator's ground-truth box of the held object (from the segmentation render, visible pixels only; the
-teacher's hand and arm are never part of it). The head stays at the scene's home pose (no gaze
+person's hand and arm are never part of it). The head stays at the scene's home pose (no gaze
 tracking), so an object may leave the view partly: frames where it is not visible at all (no
 ground-truth box) are left out and counted.
 
@@ -26,21 +26,11 @@ from typing import Any
 
 import numpy as np
 
+from r1det.boxes import pair_iou
 from r1det.perception.blob import BlobConfig, closest_blob
 
 IOU_THRESHOLD = 0.7
 TARGET_FRAC = 0.90
-
-
-def box_iou(a: tuple[float, ...] | None, b: tuple[float, ...]) -> float:
-    """IoU of two (x1, y1, x2, y2) pixel boxes (x2, y2 exclusive); 0 when ``a`` is None."""
-    if a is None:
-        return 0.0
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def _stats(ious: list[float], found: int) -> dict[str, float]:
@@ -96,7 +86,7 @@ def run(frames: int, stride: int, seed: int, cfg: BlobConfig, width: int = 320, 
                 blob = closest_blob(depth, cfg)
                 times.append(time.perf_counter() - t0)
                 box = blob.box if blob is not None else None
-                iou = box_iou(box, gt)
+                iou = pair_iou(box, gt)
                 ious.append(iou)
                 found += blob is not None
                 if keep_examples:
@@ -210,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="r1det bench blobber", description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=40, help="frames per object and motion (default 40)")
     p.add_argument("--stride", type=int, default=3, help="simulation steps (1/30 s) between frames (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed: teacher, motion phases and speeds (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed: the person, motion phases and speeds (default 0)")
     p.add_argument("--size", default="320x240", help="image size WxH (default 320x240)")
     p.add_argument("--noise", type=float, default=0.0, metavar="M",
                    help="add Gaussian depth noise of this many metres (default 0: the simulator's clean depth)")
