@@ -4,10 +4,12 @@
     python examples/my_module.py --set source=/detection/dets:o
     r1det rpc /counter/rpc count                     # -> ok {"mug": 12, "book": 3}
 
-Subclass :class:`r1det.module.Module` with a frozen config dataclass: the runtime (``run_module``) opens
-the bus (``R1DET_CONNECT``... or ``~/.config/r1det/bus.toml``), calls ``configure`` once, ``update`` every
-``period`` seconds and ``respond`` for each RPC line (never two at a time), adds ``help``, ``status`` and
-``quit``, and stops cleanly on Ctrl-C. ``--set key=value`` is checked against the config's field types.
+Subclass :class:`r1det.module.Module` with a frozen config dataclass and a table of ports: the runtime
+(``run_module``) opens the bus (``R1DET_CONNECT``... or ``~/.config/r1det/bus.toml``) and the ports of
+``ports()``, calls ``configure`` once, the port handlers for each message, ``update`` every ``period`` seconds
+and ``respond`` for each RPC line (never two of them at a time: no locks needed), adds ``help``, ``status``,
+``get``, ``set`` (for the fields in ``SETTINGS``) and ``quit``, and stops cleanly on Ctrl-C. ``--set key=value``
+is checked against the config's field types.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from typing import Any
 from r1det.bus import Bottle, Detections
 from r1det.config import build_config, parse_overrides
 from r1det.module import Module, ModuleConfig, run_module
+from r1det.portspec import PortSpec
 
 
 @dataclass(frozen=True)
@@ -34,16 +37,19 @@ class CounterModule(Module):
     Config = CounterConfig
     COMMANDS = {"count": "detections per label so far (JSON)", "reset": "start again from zero"}
 
-    def configure(self) -> None:
-        self.dets = self.node.in_port(f"/{self.name}/dets:i", Detections, strict=True, connect=[self.config.source])
-        self.seen = self.node.out_port(f"/{self.name}/seen:o", Bottle)  # the labels of each message
-        self.counts: Counter[str] = Counter()
+    @classmethod
+    def ports(cls, cfg: CounterConfig) -> tuple[PortSpec, ...]:
+        return (PortSpec("dets", f"/{cfg.name}/dets:i", "in", Detections, strict=True, handler=cls.on_dets),
+                PortSpec("seen", f"/{cfg.name}/seen:o", "out", Bottle))  # the labels of each message
 
-    def update(self) -> None:
-        while (msg := self.dets.read(timeout=0)) is not None:
-            self.counts.update(msg.labels)
-            if msg.labels:
-                self.seen.write(Bottle(values=sorted(set(msg.labels))))
+    def configure(self) -> None:
+        self.counts: Counter[str] = Counter()
+        self.dets.connect(self.config.source)
+
+    def on_dets(self, msg: Detections) -> None:
+        self.counts.update(msg.labels)
+        if msg.labels:
+            self.seen.write(Bottle(values=sorted(set(msg.labels))))
 
     def respond(self, words: list[Any]) -> str | None:
         if words == ["count"]:

@@ -1,8 +1,11 @@
-"""Module configuration: a TOML table into a frozen dataclass, with ``--set key=value`` overrides.
+"""Module configuration: a TOML table into a frozen dataclass, with ``--set key=value`` overrides, and
+the same checks for a setting changed at run time (``set <param> <value>`` on a module's RPC port).
 
 Values given with ``--set`` are parsed as TOML values (``3``, ``0.5``, ``true``, ``[1, 2]``,
 ``"text"``); anything that does not parse as TOML is taken as a plain string, so
-``--set source=/data/frames`` works without quotes.
+``--set source=/data/frames`` works without quotes. Every value is then checked against the type of its
+dataclass field (``_coerce``: an int where a float is expected is fine, ``"false"`` for a bool is not a
+string but False, 2.5 for an int is an error), and the dataclass's ``__post_init__`` checks the rest.
 """
 from __future__ import annotations
 
@@ -67,6 +70,40 @@ def build_config(cls: type[T], values: Mapping[str, Any]) -> T:
         raise ValueError(f"unknown settings {sorted(unknown)} for {cls.__name__}; known: {sorted(known)}")
     kwargs = {k: _coerce(k, hints[k], v) for k, v in values.items()}
     return cls(**kwargs)
+
+
+class SettingError(ValueError):
+    """A setting that does not exist, may not change at run time, or has a value of the wrong type."""
+
+
+def _accepts_text(hint: Any) -> bool:
+    if hint is str or hint is Any:
+        return True
+    return any(_accepts_text(a) for a in typing.get_args(hint)
+               if typing.get_origin(hint) is typing.Union or str(typing.get_origin(hint)) == "<class 'types.UnionType'>")
+
+
+def replace_setting(cfg: T, name: str, value: Any, settable: Sequence[str] | None = None) -> T:
+    """A copy of the frozen dataclass ``cfg`` with ``name`` set to ``value``, checked as at start-up.
+
+    ``value`` is what a command line gave: a number, a list, or a word (``"0.3"``, ``"false"``, parsed as a
+    TOML value unless the field is a string). ``settable``: the fields that may change at run time (None:
+    all). Raises :class:`SettingError` naming the parameter and what is accepted.
+    """
+    fields = [f.name for f in dataclasses.fields(cfg) if f.init]  # type: ignore[arg-type]
+    allowed = fields if settable is None else [f for f in settable if f in fields]
+    if name not in fields:
+        raise SettingError(f"unknown parameter {name!r}; settable: {', '.join(allowed) or 'none'}")
+    if name not in allowed:
+        raise SettingError(f"parameter {name!r} cannot change at run time (give it at start with --set "
+                           f"{name}=...); settable: {', '.join(allowed) or 'none'}")
+    hint = typing.get_type_hints(type(cfg))[name]
+    if isinstance(value, str) and not _accepts_text(hint):
+        value = parse_value(value)
+    try:
+        return dataclasses.replace(cfg, **{name: _coerce(name, hint, value)})  # type: ignore[type-var]
+    except (ValueError, TypeError) as e:
+        raise SettingError(f"{name}: {str(e).removeprefix(f'setting {name!r} ')}") from None
 
 
 def load_section(path: str | Path | None, section: str) -> dict[str, Any]:

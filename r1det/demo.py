@@ -19,7 +19,6 @@ application running afterwards (Ctrl-C stops it): type sentences in ``r1det rpc 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import threading
@@ -78,8 +77,8 @@ class BlobQuality:
 
 
 def _status(client) -> dict:
-    reply = client.call("status")
-    return json.loads(reply[3:]) if reply.startswith("ok ") else {}
+    reply = client.request("status")
+    return reply.json() if reply.ok else {}
 
 
 def _say(manager, sentence: str) -> str:

@@ -17,15 +17,20 @@ connections between their ports::
     from = "/camera/rgbImage:o"
     to = "/blobExtractor/depth:i"
 
-The launcher starts the router if none answers, starts each module as its own process, waits until
+Before it starts anything, the launcher checks the manifest against the modules' port tables
+(:meth:`r1det.module.Module.ports`, built from each module's config): every connection must go from an
+output port to an input port of a module of the manifest, carrying the same message type; each problem is
+reported with the manifest line it is on (:func:`check_manifest`). Then it starts the router if none answers, starts each module as its own process, waits until
 each module's RPC port is alive (the runtime declares it last), makes the connections, prints a status
 table, restarts modules that die when their manifest says so (re-making the connections), and on
 Ctrl-C stops everything: SIGTERM, then SIGKILL for anything still alive after 3 s.
 """
 from __future__ import annotations
 
+import difflib
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -39,7 +44,13 @@ from typing import Any, TextIO
 
 from r1det.bus import Node, connect, list_ports
 from r1det.bus.config import BusConfig
-from r1det.modules import MODULES
+from r1det.config import build_config
+from r1det.modules import MODULES, load_module_class
+from r1det.portspec import PortSpec
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot work: each line of the message names the manifest line of one problem."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,13 @@ class Manifest:
     modules: tuple[ModuleSpec, ...]
     connections: tuple[tuple[str, str], ...]
     path: Path | None = None
+    #: the line (1-based) of each connection's ``from`` in the file (0: unknown)
+    connection_lines: tuple[int, ...] = ()
+
+    def where(self, i: int) -> str:
+        """``ports/demo.toml:57`` for connection ``i``."""
+        line = self.connection_lines[i] if i < len(self.connection_lines) else 0
+        return f"{self.path or self.name}{f':{line}' if line else ''}"
 
 
 def resolve_manifest_path(path: str | Path) -> Path:
@@ -78,10 +96,29 @@ def resolve_manifest_path(path: str | Path) -> Path:
     raise FileNotFoundError(f"no manifest {path} (nor in the shipped ports/ folder)")
 
 
+def _connection_lines(text: str) -> tuple[int, ...]:
+    """The line of each ``[[connections]]`` table's ``from`` key (or of its header), in order."""
+    lines, header = [], 0
+    for n, line in enumerate(text.splitlines(), 1):
+        if re.match(r"\s*\[\[\s*connections\s*\]\]", line):
+            if header:
+                lines.append(header)
+            header = n
+        elif header and re.match(r"\s*from\s*=", line):
+            lines.append(n)
+            header = 0
+        elif header and re.match(r"\s*\[", line):  # another table before any 'from'
+            lines.append(header)
+            header = 0
+    if header:
+        lines.append(header)
+    return tuple(lines)
+
+
 def load_manifest(path: str | Path) -> Manifest:
     p = resolve_manifest_path(path)
-    with open(p, "rb") as f:
-        data = tomllib.load(f)
+    text = p.read_text()
+    data = tomllib.loads(text)
     app = data.get("app", {})
     mods = []
     for i, m in enumerate(data.get("modules", [])):
@@ -101,7 +138,50 @@ def load_manifest(path: str | Path) -> Manifest:
         if set(c) != {"from", "to"}:
             raise ValueError(f"{p}: a connection needs exactly 'from' and 'to', got {sorted(c)}")
         conns.append((c["from"], c["to"]))
-    return Manifest(app.get("name", p.stem), tuple(mods), tuple(conns), p)
+    return Manifest(app.get("name", p.stem), tuple(mods), tuple(conns), p, _connection_lines(text))
+
+
+def module_ports(spec: ModuleSpec) -> tuple[PortSpec, ...]:
+    """The port table of one module of a manifest, from its config (a bad config is a ManifestError)."""
+    cls = load_module_class(spec.kind)
+    try:
+        config = build_config(cls.Config, {**spec.config, "name": spec.name})
+    except (ValueError, TypeError) as e:
+        raise ManifestError(f"module {spec.name} ({spec.kind}): bad configuration: {e}") from None
+    return cls.ports(config)
+
+
+def check_manifest(manifest: Manifest) -> None:
+    """Raise :class:`ManifestError` unless every connection goes from an output port to an input port of
+    the manifest's modules and both carry the same message type."""
+    outs: dict[str, tuple[str, PortSpec]] = {}
+    ins: dict[str, tuple[str, PortSpec]] = {}
+    for spec in manifest.modules:
+        for port in module_ports(spec):
+            (outs if port.direction == "out" else ins)[port.name] = (spec.name, port)
+    problems = []
+    for i, (src, dst) in enumerate(manifest.connections):
+        where = f"{manifest.where(i)}: connection {src} -> {dst}"
+        bad = [_unknown(src, "output", outs, ins), _unknown(dst, "input", ins, outs)]
+        if any(bad):
+            problems.append(f"{where}: {'; '.join(b for b in bad if b)}")
+            continue
+        (src_mod, out), (dst_mod, inp) = outs[src], ins[dst]
+        if out.msg_type is not inp.msg_type:
+            problems.append(f"{where}: type mismatch: {src} ({src_mod}) writes {out.msg_type.TYPE}, "
+                            f"{dst} ({dst_mod}) reads {inp.msg_type.TYPE}")
+    if problems:
+        raise ManifestError("\n".join(problems))
+
+
+def _unknown(name: str, role: str, ports: dict, others: dict) -> str:
+    if name in ports:
+        return ""
+    if name in others:
+        return f"{name} is an {'input' if role == 'output' else 'output'} port of {others[name][0]}, not an {role}"
+    close = difflib.get_close_matches(name, list(ports), n=1)
+    hint = f" (did you mean {close[0]}?)" if close else f"; {role} ports: {', '.join(sorted(ports)) or 'none'}"
+    return f"no {role} port {name} in the manifest's modules{hint}"
 
 
 def _tcp_endpoint(endpoint: str) -> tuple[str, int] | None:
@@ -233,6 +313,7 @@ class Launcher:
         return "\n".join("  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows)
 
     def start(self) -> None:
+        check_manifest(self.manifest)  # before anything is started
         self.ensure_router()
         self.node = Node(f"launcher-{os.getpid()}", self.bus)
         for child in self.children:
@@ -307,7 +388,7 @@ class Launcher:
         try:
             self.start()
             self.watch(duration)
-        except RuntimeError as e:
+        except (RuntimeError, ManifestError) as e:
             self.say(f"error: {e}")
             code = 1
         finally:

@@ -1,13 +1,20 @@
-"""Module runtime, like YARP's RFModule: configure, ``update()`` at a period, ``respond()`` on RPC.
+"""Module runtime, like YARP's RFModule: ports from a table, ``update()`` at a period, ``respond()`` on RPC.
 
 A module is one process. Subclass :class:`Module`, give it a frozen config dataclass (subclass of
-:class:`ModuleConfig`), open ports in :meth:`Module.configure`, do periodic work in :meth:`Module.update`
-and answer commands in :meth:`Module.respond`. The runtime adds ``help``, ``status`` and ``quit``, turns
-an unknown command into ``fail unknown command '<x>'; ...``, and stops cleanly on SIGINT, SIGTERM or
+:class:`ModuleConfig`), declare its ports in :meth:`Module.ports` (a table built from the config: name,
+direction, message type, strict or latest, handler), set up in :meth:`Module.configure`, do periodic work
+in :meth:`Module.update` and answer commands in :meth:`Module.respond`. The runtime opens the ports of the
+table (as ``self.<attr>``), adds ``help``, ``status``, ``quit``, ``get [<param>]`` and ``set <param> <value>``
+(for the config fields named in ``SETTINGS``; checked like ``--set``, see :func:`r1det.config.replace_setting`),
+turns an unknown command into ``fail unknown command '<x>'; ...``, and stops cleanly on SIGINT, SIGTERM or
 ``quit``: every port and the Zenoh session are closed and the process exits within 2 s.
 
-``update()`` and ``respond()`` never run at the same time (one lock), so module state needs no
-further locking; keep both short (long work goes to a worker thread).
+Concurrency: one rule, enforced by the runtime. ``configure``, every port handler, ``update`` and every
+RPC command (``respond`` and the built-ins) run holding the module's one lock, so they never overlap and
+module state needs no lock of its own. (The lock is the node's ``callback_lock``: a port opened with a
+callback on ``self.node`` is serialised too.) Keep them short: long work goes to a :class:`~r1det.worker.Worker`
+(:meth:`Module.worker`), which the runtime starts after ``configure`` and stops before ``close``, and which
+runs outside the lock.
 """
 from __future__ import annotations
 
@@ -17,12 +24,14 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 from r1det.bus import Node, bottle
 from r1det.bus.bottle import BottleSyntaxError
 from r1det.bus.config import BusConfig
-from r1det.config import config_to_dict
+from r1det.config import SettingError, config_to_dict, replace_setting
+from r1det.portspec import PortSpec, open_ports
+from r1det.worker import Worker
 
 log = logging.getLogger(__name__)
 
@@ -51,13 +60,24 @@ class ModuleConfig:
             raise ValueError(f"period must be positive, got {self.period}")
 
 
+_BUILTINS = {
+    "help": "list the commands with one line each",
+    "status": "state, settings and port counters (JSON)",
+    "get [<param>]": "a setting's value (JSON); without <param>: the settings that may change at run time",
+    "quit": "stop this module cleanly",
+}
+
+
 class Module:
-    """Base of every r1det process. Subclasses set ``kind``, ``Config`` and ``COMMANDS``."""
+    """Base of every r1det process. Subclasses set ``kind``, ``Config``, ``COMMANDS``, ``SETTINGS`` and
+    :meth:`ports`."""
 
     kind: ClassVar[str] = "module"
     Config: ClassVar[type[ModuleConfig]] = ModuleConfig
     #: command syntax → one-line help; the first word of each key is what ``respond`` accepts.
     COMMANDS: ClassVar[dict[str, str]] = {}
+    #: the config fields ``set <param> <value>`` may change while the module runs (the others need a restart)
+    SETTINGS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: ModuleConfig, node: Node) -> None:
         self.config = config
@@ -65,10 +85,17 @@ class Module:
         self.stop_event = threading.Event()
         self.started = time.time()
         self.updates = 0
+        self.workers: dict[str, Worker] = {}
+
+    @classmethod
+    def ports(cls, config: Any) -> tuple[PortSpec, ...]:
+        """The module's ports for ``config`` (an instance of ``Config``); the runtime opens them before
+        :meth:`configure`, the launcher checks manifests and the docs list them from this table."""
+        return ()
 
     # ---------------------------------------------------------------- to override
     def configure(self) -> None:
-        """Open ports and resources."""
+        """Set up resources; the ports of :meth:`ports` are open already (as ``self.<attr>``)."""
 
     def update(self) -> None:
         """Periodic work, every ``config.period`` seconds."""
@@ -78,11 +105,25 @@ class Module:
         return None
 
     def status(self) -> dict[str, Any]:
-        """Module-specific status fields (the runtime adds ports and counters)."""
+        """Module-specific status fields (the runtime adds ports, workers and counters)."""
         return {}
+
+    def reconfigure(self, old: Any, new: Any) -> None:
+        """Called (under the lock) after ``set`` replaced ``self.config`` (``old``) by ``new``: hand the
+        change to the library objects built from the config. Raise ValueError to refuse it (the old
+        config is restored)."""
 
     def close(self) -> None:
         """Release resources (ports are closed by the runtime)."""
+
+    # ---------------------------------------------------------------- runtime services
+    def worker(self, step: Callable[[], bool], name: str = "worker", **options: Any) -> Worker:
+        """A :class:`~r1det.worker.Worker` calling ``step`` off the lock (``options``: min_interval,
+        idle_wait, stop_timeout); started by the runtime after :meth:`configure`, stopped before :meth:`close`."""
+        if name in self.workers:
+            raise ValueError(f"{self.kind}: a worker named {name!r} exists already")
+        self.workers[name] = Worker(f"{self.name}.{name}", step, **options)
+        return self.workers[name]
 
     # ---------------------------------------------------------------- built-ins
     @property
@@ -94,12 +135,9 @@ class Module:
         return self.config.rpc or f"/{self.name}/rpc"
 
     def all_commands(self) -> dict[str, str]:
-        return {
-            "help": "list the commands with one line each",
-            "status": "state, settings and port counters (JSON)",
-            "quit": "stop this module cleanly",
-            **self.COMMANDS,
-        }
+        settable = {"set <param> <value>": "change a setting at run time: " + " ".join(self.SETTINGS)} \
+            if self.SETTINGS else {}
+        return {**_BUILTINS, **settable, **self.COMMANDS}
 
     def port_stats(self) -> dict[str, dict[str, Any]]:
         from r1det.bus.ports import InPort, OutPort
@@ -121,6 +159,7 @@ class Module:
             "updates": self.updates,
             "config": config_to_dict(self.config),
             **self.status(),
+            **({"workers": {k: w.info() for k, w in self.workers.items()}} if self.workers else {}),
             "ports": self.port_stats(),
             "dropped_bad": sum(p["dropped_bad"] for p in self.port_stats().values()),
         }
@@ -142,11 +181,36 @@ class Module:
         if cmd == "quit":
             self.stop_event.set()
             return "ok bye"
+        if cmd == "get":
+            return self._get(words)
+        if cmd == "set":
+            return self._set(words)
         reply = self.respond(words)
         if reply is None:
             accepted = ", ".join(dict.fromkeys(k.split()[0] for k in self.all_commands()))
             return f"fail unknown command '{bottle.format_bottle(words)}'; accepted: {accepted}; try help"
         return reply
+
+    def _get(self, words: list[Any]) -> str:
+        values = config_to_dict(self.config)
+        if len(words) == 1:
+            return "ok " + json.dumps({k: values[k] for k in self.SETTINGS}, default=str)
+        if len(words) != 2 or str(words[1]) not in values:
+            return f"fail usage: get [<param>]; parameters: {', '.join(values)}"
+        return "ok " + json.dumps(values[str(words[1])], default=str)
+
+    def _set(self, words: list[Any]) -> str:
+        if len(words) != 3:
+            return "fail usage: set <param> <value>"
+        name, old = str(words[1]), self.config
+        try:
+            new = replace_setting(old, name, words[2], self.SETTINGS)
+            self.config = new
+            self.reconfigure(old, new)
+        except (SettingError, ValueError, TypeError) as e:
+            self.config = old
+            return f"fail {e}"
+        return f"ok {name} = {json.dumps(getattr(new, name), default=str)}"
 
 
 def run_module(cls: type[Module], config: ModuleConfig, bus: BusConfig | None = None,
@@ -157,16 +221,14 @@ def run_module(cls: type[Module], config: ModuleConfig, bus: BusConfig | None = 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
     node = Node(config.name or cls.kind, bus)
+    lock = threading.RLock()
+    node.callback_lock = lock  # every port handler and RPC command of this node runs holding it
     module = cls(config, node)
     module.stop_event = stop
-    lock = threading.RLock()
-
-    def handle(line: str) -> str:
-        with lock:
-            return module.handle_line(line)
-
     try:
-        module.configure()
+        with lock:  # handlers wait until configure is done
+            open_ports(module, cls.ports(config))
+            module.configure()
     except (ValueError, FileNotFoundError) as e:
         log.error("%s: cannot start: %s", module.name, e)
         node.close()
@@ -176,7 +238,9 @@ def run_module(cls: type[Module], config: ModuleConfig, bus: BusConfig | None = 
         raise
     code = 0
     try:
-        node.rpc_server(module.rpc_name, handle)  # last: a live RPC port means "configured"
+        for worker in module.workers.values():
+            worker.start()
+        node.rpc_server(module.rpc_name, module.handle_line)  # last: a live RPC port means "configured"
         log.info("%s ready (rpc %s)", module.name, module.rpc_name)
         next_t = time.monotonic()
         while not stop.is_set():
@@ -195,7 +259,11 @@ def run_module(cls: type[Module], config: ModuleConfig, bus: BusConfig | None = 
         code = 1
     finally:
         try:
-            module.close()
+            for worker in module.workers.values():
+                if not worker.stop():
+                    log.warning("%s: worker %s still busy after %g s", module.name, worker.name, worker.stop_timeout)
+            with lock:
+                module.close()
         finally:
             node.close()
     return code

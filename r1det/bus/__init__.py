@@ -5,12 +5,12 @@ from r1det.bus.messages import (Annotation, AnnotationRequest, Bottle, DecodeErr
 from r1det.bus.node import BusError, Node
 from r1det.bus.ports import InPort, OutPort, PortStats
 from r1det.bus.registry import admin, connect, disconnect, find_port, list_ports
-from r1det.bus.rpc import RpcClient, RpcError, RpcServer
+from r1det.bus.rpc import RpcClient, RpcError, RpcFailed, RpcReply, RpcServer, parse_reply
 from r1det.bus.seqjoin import SeqJoin
 
 __all__ = [
     "BusConfig", "load_bus_config", "Node", "BusError", "InPort", "OutPort", "PortStats", "RpcServer",
-    "RpcClient", "RpcError", "list_ports", "find_port", "connect", "disconnect", "admin", "Message", "Image",
+    "RpcClient", "RpcError", "RpcFailed", "RpcReply", "parse_reply", "list_ports", "find_port", "connect", "disconnect", "admin", "Message", "Image",
     "Detections", "GroundTruth", "Joints", "AnnotationRequest", "Annotation", "Bottle", "DecodeError",
     "encode", "decode", "message_type", "SeqJoin",
 ]

@@ -50,6 +50,9 @@ class Node:
         self._closables: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
+        #: when set (the module runtime sets it to the module's lock), every in-port callback and RPC
+        #: handler declared through this node runs holding it, so they never overlap each other
+        self.callback_lock: threading.RLock | None = None
 
     # ------------------------------------------------------------ factories
     def out_port(self, name: str, msg_type: type[Message], strict: bool = False) -> "OutPort":
@@ -62,6 +65,8 @@ class Node:
                 callback: Callable[[Message], None] | None = None) -> "InPort":
         from r1det.bus.ports import InPort
 
+        if callback is not None:
+            callback = self._serialised(callback)
         port = self._keep(InPort(self, name, msg_type, strict=strict, queue_size=queue_size, callback=callback))
         for src in connect:
             port.connect(src)
@@ -70,12 +75,22 @@ class Node:
     def rpc_server(self, name: str, handler: Callable[[str], str]) -> "RpcServer":
         from r1det.bus.rpc import RpcServer
 
-        return self._keep(RpcServer(self, name, handler))
+        return self._keep(RpcServer(self, name, self._serialised(handler)))
 
     def rpc_client(self, name: str, timeout: float = 10.0) -> "RpcClient":
         from r1det.bus.rpc import RpcClient
 
         return RpcClient(self, name, timeout=timeout)
+
+    def _serialised(self, fn: Callable[[Any], Any]) -> Callable[[Any], Any]:
+        lock = self.callback_lock
+        if lock is None:
+            return fn
+
+        def locked(arg: Any) -> Any:
+            with lock:
+                return fn(arg)
+        return locked
 
     # ------------------------------------------------------------ helpers used by ports
     @property

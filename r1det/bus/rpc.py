@@ -1,6 +1,7 @@
 """Text RPC ports, as YARP's ``rpc`` ports: a command line in, one reply line out.
 
-Replies start with ``ok`` or ``fail <reason>`` by convention. The server answers on its own thread
+Replies are ``ok``, ``ok <text>`` (``ok <JSON>`` for ``status`` and ``get``) or ``fail <reason>``;
+:func:`parse_reply` (or :meth:`RpcClient.request`) splits one into an :class:`RpcReply`. The server answers on its own thread
 (never on a Zenoh thread), one request at a time, so handlers may take seconds. A client calling a port
 that no process serves gets :class:`RpcError` at once (no hang); a server that does not answer within
 the timeout gives :class:`RpcError` after it.
@@ -12,7 +13,8 @@ import logging
 import queue
 import threading
 import time
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import zenoh
 
@@ -23,6 +25,43 @@ log = logging.getLogger(__name__)
 
 class RpcError(RuntimeError):
     """No reply: the port does not exist, or the server did not answer in time."""
+
+
+class RpcFailed(RuntimeError):
+    """A ``fail <reason>`` reply where an ``ok`` was needed (:meth:`RpcReply.json`, :meth:`RpcClient.ask`)."""
+
+
+@dataclass(frozen=True)
+class RpcReply:
+    """One reply line, split: ``ok`` True for ``ok ...``, ``text`` what follows ``ok`` / ``fail``.
+
+    A line that is neither (a peer that breaks the convention) is a failure whose text is the whole line.
+    """
+
+    ok: bool
+    text: str
+
+    def json(self) -> Any:
+        """The JSON value after ``ok`` (``status``, ``get``). Raises :class:`RpcFailed` for a ``fail`` reply,
+        ValueError if the text is not JSON."""
+        if not self.ok:
+            raise RpcFailed(self.text)
+        try:
+            return json.loads(self.text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"reply is not JSON ({e}): {self.text[:80]!r}") from None
+
+    @property
+    def line(self) -> str:
+        return f"{'ok' if self.ok else 'fail'}{' ' if self.text else ''}{self.text}"
+
+
+def parse_reply(line: str) -> RpcReply:
+    """``"ok 3 objects"`` → ``RpcReply(True, "3 objects")``; ``"fail busy"`` → ``RpcReply(False, "busy")``."""
+    for word, ok in (("ok", True), ("fail", False)):
+        if line == word or line.startswith(word + " ") or line.startswith(word + "\n"):
+            return RpcReply(ok, line[len(word) + 1:])
+    return RpcReply(False, line)
 
 
 class RpcServer:
@@ -101,3 +140,11 @@ class RpcClient:
             raise RpcError(f"no RPC port {self.name} on the bus (namespace {self.node.namespace!r}); "
                            "see `r1det name list`")
         raise RpcError(f"{self.name} did not reply within {timeout:g} s")
+
+    def request(self, line: str, timeout: float | None = None) -> RpcReply:
+        """:meth:`call`, with the reply split by :func:`parse_reply`."""
+        return parse_reply(self.call(line, timeout))
+
+    def ask(self, line: str, timeout: float | None = None) -> Any:
+        """The JSON value of an ``ok <JSON>`` reply (``status``, ``get``); RpcFailed for ``fail``."""
+        return self.request(line, timeout).json()

@@ -1,8 +1,8 @@
 """The manager's behaviour: a sentence in, the other modules commanded, what the robot says out.
 
 :class:`Dialogue` is the model of the state machine (``fsm/manager.toml``): its methods are the guards
-and actions the file names. It reaches the other modules only through an injected :class:`Services`
-object (in the module: RPC clients to ``/detection/rpc``, ``/gaze/rpc``, ``/exploration/rpc``) and reads
+and actions the file names. It reaches the other modules (its peers, the table :data:`PEERS`) only through an injected :class:`Services`
+object (in the module: one RPC client per peer) and reads
 the detector's latest output through an injected ``detections()`` callable, so it is testable alone.
 
 Replies: :class:`Reply` ``ok`` is True when the robot did what was asked or answered the question
@@ -18,7 +18,6 @@ then ``inference``: that ends the manager's training state. ``retrain`` (every c
 """
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections import deque
@@ -27,7 +26,7 @@ from typing import Callable, Protocol
 
 from transitions import MachineError
 
-from r1det.bus import Detections
+from r1det.bus import Detections, parse_reply
 from r1det.manager.grammar import Grammar, humanise
 from r1det.manager.machine import MachineSpec, build_machine
 from r1det.manager.scene import centre_detection, locate
@@ -43,17 +42,22 @@ class ServiceFailure(RuntimeError):
     """A command the manager needs failed; the message says which module and why."""
 
 
-class Services(Protocol):
-    """The modules the manager commands; each method sends one command line and returns the reply.
+#: the modules the manager commands (its peers) → the RPC port each serves by default. A new peer is one
+#: entry here; the dialogue names it in ``_ask("<peer>", ...)`` and ``--set peers=["<peer>=/port"]`` moves it.
+PEERS: dict[str, str] = {
+    "detector": "/detection/rpc",
+    "gaze": "/gaze/rpc",
+    "explorer": "/exploration/rpc",
+}
 
-    Raise :class:`ServiceError` when the module is not there or does not answer.
+
+class Services(Protocol):
+    """The peers (:data:`PEERS`): ``call`` sends one command line to one and returns its reply line.
+
+    Raise :class:`ServiceError` when the peer is not there or does not answer.
     """
 
-    def detector(self, command: str) -> str: ...
-
-    def gaze(self, command: str) -> str: ...
-
-    def explorer(self, command: str) -> str: ...
+    def call(self, peer: str, command: str) -> str: ...
 
 
 @dataclass(frozen=True)
@@ -217,13 +221,13 @@ class Dialogue:
         """Send ``command`` to ``service``; the text after ``ok``. A failure raises
         :class:`ServiceFailure` when ``required``, otherwise it is logged and kept in :attr:`warnings`."""
         try:
-            reply = getattr(self.services, service)(command)
+            reply = parse_reply(self.services.call(service, command))
         except ServiceError as e:
             why = f"the {service} is not running ({e})"
         else:
-            if reply == "ok" or reply.startswith("ok "):
-                return reply[3:]
-            why = f"the {service} refused '{command}': {reply.removeprefix('fail').strip()}"
+            if reply.ok:
+                return reply.text
+            why = f"the {service} refused '{command}': {reply.text.strip()}"
         if required:
             raise ServiceFailure(why)
         log.warning("%s", why)
@@ -231,10 +235,11 @@ class Dialogue:
         return ""
 
     def _detector_status(self) -> dict:
-        reply = self.services.detector("status")
-        if not reply.startswith("ok "):
-            raise ValueError(f"status reply {reply[:80]!r}")
-        info = json.loads(reply[3:])
+        line = self.services.call("detector", "status")
+        reply = parse_reply(line)
+        if not reply.ok or not reply.text:
+            raise ValueError(f"status reply {line[:80]!r}")
+        info = reply.json()
         if not isinstance(info, dict):
             raise ValueError("status reply is not a JSON object")
         return info

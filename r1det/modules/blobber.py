@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from r1det.bus import Detections, Image
-from r1det.config import build_config, config_to_dict, library_config
+from r1det.config import config_to_dict, library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.blob import BlobConfig, closest_blob
+from r1det.portspec import PortSpec
 
 
 @dataclass(frozen=True)
@@ -31,18 +32,20 @@ class BlobberConfig(ModuleConfig, BlobConfig):
 class BlobberModule(Module):
     kind = "blobber"
     Config = BlobberConfig
-    COMMANDS = {"set <param> <value>": "change a blob parameter ("
-                                       + " ".join(f.name for f in dataclasses.fields(BlobConfig)) + ")"}
+    SETTINGS = tuple(f.name for f in dataclasses.fields(BlobConfig))  # every blob parameter, live
+
+    @classmethod
+    def ports(cls, cfg: BlobberConfig) -> tuple[PortSpec, ...]:
+        # event-driven: each depth frame is processed as it arrives (the newest, when it falls behind)
+        return (PortSpec("depth_in", cfg.input, "in", Image, handler=cls.on_depth, doc="depth32f frames (m)"),
+                PortSpec("roi_out", cfg.output, "out", Detections,
+                         doc="the closest blob: one box labelled `blob`, `image_seq` = the depth frame's `seq`"))
 
     def configure(self) -> None:
-        cfg = self.config
-        self.blob_cfg = library_config(BlobConfig, cfg)
+        self.blob_cfg = library_config(BlobConfig, self.config)
         self.frames = 0
         self.blobs = 0
         self.wrong_encoding = 0
-        self.roi_out = self.node.out_port(cfg.output, Detections)
-        # Event-driven: each depth frame is processed as it arrives, on the port's callback thread.
-        self.depth_in = self.node.in_port(cfg.input, Image, callback=self.on_depth)
 
     def on_depth(self, msg: Image) -> None:
         if msg.encoding != "depth32f":
@@ -57,20 +60,8 @@ class BlobberModule(Module):
                                       boxes=np.asarray([blob.box], np.float32), scores=[1.0],
                                       labels=["blob"], classes=["blob"], width=msg.width, height=msg.height))
 
-    def respond(self, words: list[Any]) -> str | None:
-        if words[0] != "set":
-            return None
-        if len(words) != 3:
-            return "fail usage: set <param> <value>"
-        key, value = str(words[1]), words[2]
-        params = config_to_dict(self.blob_cfg)
-        if key not in params:
-            return f"fail unknown parameter {key!r}; known: {', '.join(params)}"
-        try:
-            self.blob_cfg = build_config(BlobConfig, {**params, key: value})
-        except (ValueError, TypeError) as e:
-            return f"fail {e}"
-        return f"ok {key} = {getattr(self.blob_cfg, key)}"
+    def reconfigure(self, old: BlobberConfig, new: BlobberConfig) -> None:
+        self.blob_cfg = library_config(BlobConfig, new)
 
     def status(self) -> dict[str, Any]:
         return {"frames": self.frames, "blobs": self.blobs, "wrong_encoding": self.wrong_encoding,

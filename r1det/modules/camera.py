@@ -18,6 +18,7 @@ import numpy as np
 
 from r1det.bus import Image
 from r1det.module import Module, ModuleConfig
+from r1det.portspec import PortSpec
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
@@ -104,12 +105,17 @@ class CameraModule(Module):
     kind = "camera"
     Config = CameraConfig
     COMMANDS = {"pause": "stop publishing", "resume": "publish again"}
+    SETTINGS = ("rate",)
+
+    @classmethod
+    def ports(cls, cfg: CameraConfig) -> tuple[PortSpec, ...]:
+        return (PortSpec("rgb_out", f"{cfg.prefix}/rgbImage:o", "out", Image, doc="rgb8 frames"),
+                PortSpec("depth_out", f"{cfg.prefix}/depthImage:o", "out", Image,
+                         doc="depth32f (m), same `seq` and `stamp` as the RGB frame; only when the source has depth"))
 
     def configure(self) -> None:
         cfg = self.config
         self.source = open_source(cfg.source, cfg.loop)
-        self.rgb_out = self.node.out_port(f"{cfg.prefix}/rgbImage:o", Image)
-        self.depth_out = self.node.out_port(f"{cfg.prefix}/depthImage:o", Image)
         self.paused = cfg.paused
         self.finished = False
         self.published = 0

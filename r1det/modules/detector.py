@@ -14,7 +14,8 @@ the module draws the detections on ``/detection/img:o``. Models live in ``data_d
 """
 from __future__ import annotations
 
-import threading
+import dataclasses
+import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,9 +24,13 @@ import numpy as np
 from r1det.bus import Annotation, Detections, Image
 from r1det.bus.config import data_home
 from r1det.config import library_config
-from r1det.detection.service.service import DetectorServiceConfig
+from r1det.detection.online.config import OnlineDetectorConfig
+from r1det.detection.service.service import DetectorService, DetectorServiceConfig
 from r1det.drawing import class_color, draw_labelled_boxes
 from r1det.module import Module, ModuleConfig
+from r1det.portspec import PortSpec
+
+_DEFAULTS = OnlineDetectorConfig()
 
 
 @dataclass(frozen=True)
@@ -47,11 +52,23 @@ class DetectorModuleConfig(ModuleConfig, DetectorServiceConfig):
     threads: int = 2              # torch CPU threads
     max_rate: float = 15.0        # frames scored per second at most (0: every frame it can)
     test_proposals: int = 100     # RoIs scored per frame (ExtractorConfig.test_proposals)
+    # test-time post-processing (OnlineDetectorConfig)
+    score_threshold: float = _DEFAULTS.score_threshold
+    nms_iou: float = _DEFAULTS.nms_iou
+    max_detections: int = _DEFAULTS.max_detections
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.threads <= 0 or self.max_rate < 0 or self.test_proposals <= 0:
             raise ValueError("threads and test_proposals must be positive, max_rate >= 0")
+        if not 0 < self.nms_iou <= 1 or self.max_detections <= 0:
+            raise ValueError(f"nms_iou must be in (0, 1] and max_detections positive, got {self.nms_iou}, "
+                             f"{self.max_detections}")
+
+    def post_processing(self, base: OnlineDetectorConfig) -> OnlineDetectorConfig:
+        """``base`` with this config's test-time settings."""
+        return dataclasses.replace(base, score_threshold=self.score_threshold, nms_iou=self.nms_iou,
+                                   max_detections=self.max_detections)
 
 
 def draw_detections(rgb: np.ndarray, dets) -> np.ndarray:
@@ -63,13 +80,36 @@ def draw_detections(rgb: np.ndarray, dets) -> np.ndarray:
 class DetectorModule(Module):
     kind = "detector"
     Config = DetectorModuleConfig
+    COMMANDS = DetectorService.COMMANDS
+    SETTINGS = ("train_frames", "train_timeout", "score_threshold", "nms_iou", "max_detections", "autosave_dataset")
+
+    @classmethod
+    def ports(cls, cfg: DetectorModuleConfig) -> tuple[PortSpec, ...]:
+        return (
+            # every frame is kept (to pair with its blob box); scoring takes the newest
+            PortSpec("img_in", cfg.img, "in", Image, strict=True, queue_size=8, handler=cls._on_image,
+                     doc="rgb8 frames to detect on and to learn from (connect `/r1sim/head/rgbImage:o`)"),
+            PortSpec("ann_in", cfg.annotations, "in", Detections, strict=True, handler=cls._on_box,
+                     doc="the automatic box of each frame (connect `/blobExtractor/roi:o`); used while teaching"),
+            PortSpec("refine_in", cfg.refine_annotations, "in", Annotation, strict=True, handler=cls._on_annotation,
+                     doc="boxes and labels for a frame offered during refinement (by `image_seq`, or carrying the image)"),
+            PortSpec("dets_out", cfg.dets, "out", Detections,
+                     doc="per scored frame: boxes, scores, labels, `image_seq` and the class list in `classes`; "
+                         "one message without boxes (`image_seq` −1) whenever the classes change"),
+            PortSpec("drawn_out", cfg.drawn, "out", Image,
+                     doc="the frame with its detections drawn (only computed while someone reads it)"),
+            PortSpec("refine_img_out", cfg.refine_image, "out", Image, strict=True,
+                     doc="in the refine state, each scored frame, for the selector / annotators"),
+            PortSpec("refine_pred_out", cfg.refine_predictions, "out", Detections, strict=True,
+                     doc="in the refine state, the detector's guesses on that frame"),
+        )
 
     def configure(self) -> None:
         import torch
 
         from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
         from r1det.detection.online.detector import OnlineDetector
-        from r1det.detection.service.service import DetectorService, Outputs
+        from r1det.detection.service.service import Outputs
         from r1det.detection.service.store import ModelStore
         from pathlib import Path
 
@@ -79,24 +119,21 @@ class DetectorModule(Module):
                                                   ExtractorConfig(test_proposals=cfg.test_proposals))
         root = Path(cfg.data_dir) if cfg.data_dir else data_home() / "detector"
         scfg = library_config(DetectorServiceConfig, cfg)
-        self.dets_out = self.node.out_port(cfg.dets, Detections)
-        self.drawn_out = self.node.out_port(cfg.drawn, Image)
-        self.refine_img_out = self.node.out_port(cfg.refine_image, Image, strict=True)
-        self.refine_pred_out = self.node.out_port(cfg.refine_predictions, Detections, strict=True)
         outputs = Outputs(detections=self._publish_dets, drawn=self._publish_drawn, refine=self._publish_refine,
                           wants_drawn=self.drawn_out.has_readers)
-        self.service = DetectorService(OnlineDetector(extractor), ModelStore(root), scfg, outputs)
-        self.COMMANDS = DetectorService.COMMANDS
+        detector = OnlineDetector(extractor, cfg.post_processing(OnlineDetectorConfig()))
+        self.service = DetectorService(detector, ModelStore(root), scfg, outputs)
         self.wrong_encoding = 0
-        self._seq = 0
+        self._seq = itertools.count(1)  # dets are published by the worker and by commands: an atomic counter
         self._size = (0, 0)  # width, height of the frames received: the size Detections carry
-        self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._work_loop, name="detector-worker", daemon=True)
-        # every frame is kept (to pair with its blob box); scoring takes the newest
-        self.img_in = self.node.in_port(cfg.img, Image, strict=True, queue_size=8, callback=self._on_image)
-        self.ann_in = self.node.in_port(cfg.annotations, Detections, strict=True, callback=self._on_box)
-        self.refine_in = self.node.in_port(cfg.refine_annotations, Annotation, strict=True, callback=self._on_annotation)
-        self._worker.start()
+        # scoring, teaching and training run off the module lock; service.work waits up to 0.2 s for work
+        self.work = self.worker(lambda: self.service.work(timeout=0.2), name="detector",
+                                min_interval=1.0 / cfg.max_rate if cfg.max_rate > 0 else 0.0, idle_wait=0.0,
+                                stop_timeout=30.0)
+
+    def reconfigure(self, old: DetectorModuleConfig, new: DetectorModuleConfig) -> None:
+        self.service.config = library_config(DetectorServiceConfig, new)
+        self.service.detector.config = new.post_processing(self.service.detector.config)
 
     # ------------------------------------------------------------ ports -> service
     def _on_image(self, msg: Image) -> None:
@@ -114,22 +151,9 @@ class DetectorModule(Module):
         image = msg.image.data if msg.image is not None and msg.image.encoding == "rgb8" else None
         self.service.on_annotation(msg.image_seq, msg.boxes, msg.labels, image)
 
-    def _work_loop(self) -> None:
-        import time
-
-        min_dt = 1.0 / self.config.max_rate if self.config.max_rate > 0 else 0.0
-        while not self._stop.is_set():
-            t0 = time.monotonic()
-            if self.service.work(timeout=0.2) and min_dt:
-                self._stop.wait(max(0.0, min_dt - (time.monotonic() - t0)))
-
-    # ------------------------------------------------------------ service -> ports
-    def _next_seq(self) -> int:
-        self._seq += 1
-        return self._seq
-
+    # ------------------------------------------------------------ service -> ports (worker and RPC threads)
     def _publish_dets(self, image_seq: int, stamp: float, dets, classes: list[str]) -> None:
-        self.dets_out.write(Detections(seq=self._next_seq(), stamp=stamp, image_seq=image_seq,
+        self.dets_out.write(Detections(seq=next(self._seq), stamp=stamp, image_seq=image_seq,
                                        boxes=dets.boxes.numpy().astype(np.float32),
                                        scores=dets.scores.numpy().astype(np.float32),
                                        labels=list(dets.labels), classes=list(classes),
@@ -155,7 +179,3 @@ class DetectorModule(Module):
 
     def status(self) -> dict[str, Any]:
         return {**self.service.status(), "wrong_encoding": self.wrong_encoding}
-
-    def close(self) -> None:
-        self._stop.set()
-        self._worker.join(timeout=30)

@@ -26,6 +26,7 @@ from r1det.bus import Detections, Joints
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.gaze import GazeConfig, HeadPose, PoseHistory, pick_box, scan_pose, servo_target
+from r1det.portspec import PortSpec
 
 MODES = ("stop", "home", "track-blob", "look", "look-around")
 _HISTORY = 120  # head poses kept by frame seq (4 s at 30 fps): enough for the blob/detector latency
@@ -68,6 +69,18 @@ class GazeModule(Module):
         "home": "go to the home pose",
         "stop": "stop commanding the head",
     }
+    #: the controller's gains and the look-around scan (the camera and the limits need a restart)
+    SETTINGS = ("gain", "dead_band_deg", "max_step_deg", "lost_timeout", "scan_period", "scan_yaw_deg",
+                "scan_pitch_deg")
+
+    @classmethod
+    def ports(cls, cfg: GazeModuleConfig) -> tuple[PortSpec, ...]:
+        return (PortSpec("blob_in", cfg.blob, "in", Detections, doc="the blobber's box (connect `/blobExtractor/roi:o`)"),
+                PortSpec("dets_in", cfg.dets, "in", Detections, doc="the detector's output (connect `/detection/dets:o`)"),
+                PortSpec("joints_in", cfg.joints, "in", Joints, handler=cls.on_joints,
+                         doc="the robot's state (connect `/r1sim/joints:o`): the head pose of each frame"),
+                PortSpec("cmd_out", cfg.cmd, "out", Joints,
+                         doc="neck_pitch, neck_yaw targets (rad), re-sent every period (connect `/r1sim/head/cmd:i`)"))
 
     def configure(self) -> None:
         cfg = self.config
@@ -80,11 +93,10 @@ class GazeModule(Module):
         self.lost = False
         self.commands_sent = 0
         self.servo_steps = 0
-        self.cmd_out = self.node.out_port(cfg.cmd, Joints)
-        self.blob_in = self.node.in_port(cfg.blob, Detections)
-        self.dets_in = self.node.in_port(cfg.dets, Detections)
-        self.joints_in = self.node.in_port(cfg.joints, Joints, callback=self.on_joints)
         self.set_mode(cfg.mode)
+
+    def reconfigure(self, old: GazeModuleConfig, new: GazeModuleConfig) -> None:
+        self.gaze_cfg = library_config(GazeConfig, new)
 
     # ------------------------------------------------------------ inputs
     def on_joints(self, msg: Joints) -> None:

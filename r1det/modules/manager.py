@@ -5,8 +5,9 @@ In: ``/manager/cmd:i`` (Bottle sentences, spoken or typed; FIFO so none is lost)
 ``/manager/speak:o`` (Bottle with one string: everything the robot says, replies and announcements).
 RPC: ``help``, ``status`` (state, the object being learned, warnings) and every sentence of the grammar
 (``fsm/grammar.toml``): the whole RPC line is the sentence, the reply is ``ok <what the robot says>`` or
-``fail <why>``. The manager commands the detector, gaze and explorer over RPC (``detector_rpc``,
-``gaze_rpc``, ``explorer_rpc``); a module that is not running gives a ``fail`` at once, never a hang.
+``fail <why>``. The manager commands its peers over RPC (the table ``PEERS`` of
+:mod:`r1det.manager.dialogue`: detector, gaze, explorer; ``--set peers=["gaze=/head/rpc"]`` moves one); a
+module that is not running gives a ``fail`` at once, never a hang.
 Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/manager.toml``.
 """
 from __future__ import annotations
@@ -16,12 +17,13 @@ from typing import Any
 
 from r1det.bus import Bottle, Detections, RpcError
 from r1det.config import library_config
-from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply, ServiceError
+from r1det.manager.dialogue import PEERS, Dialogue, DialogueConfig, Reply, ServiceError
 from r1det.manager.grammar import Grammar
 from r1det.manager.machine import MachineSpec
 from r1det.module import Module, ModuleConfig
+from r1det.portspec import PortSpec
 
-_BUILTINS = ("help", "status", "quit")
+_BUILTINS = ("help", "status", "quit", "get", "set")
 
 
 @dataclass(frozen=True)
@@ -33,9 +35,7 @@ class ManagerModuleConfig(ModuleConfig, DialogueConfig):
     cmd: str = "/manager/cmd:i"
     dets: str = "/manager/dets:i"
     speak: str = "/manager/speak:o"
-    detector_rpc: str = "/detection/rpc"
-    gaze_rpc: str = "/gaze/rpc"
-    explorer_rpc: str = "/exploration/rpc"
+    peers: tuple[str, ...] = ()     # "<peer>=<rpc port>" for a peer not on its default port (see PEERS)
     rpc_timeout: float = 5.0        # seconds to wait for a command's reply
     poll_timeout: float = 2.0       # seconds to wait for the detector's status while training
     grammar: str = ""               # grammar file ("": the shipped fsm/grammar.toml)
@@ -45,49 +45,62 @@ class ManagerModuleConfig(ModuleConfig, DialogueConfig):
         super().__post_init__()
         if self.rpc_timeout <= 0 or self.poll_timeout <= 0:
             raise ValueError("rpc_timeout and poll_timeout must be positive seconds")
+        self.peer_ports()  # checks the names
+
+    def peer_ports(self) -> dict[str, str]:
+        """Each peer of :data:`PEERS` → the RPC port it is called on (``peers`` overrides the defaults)."""
+        ports = dict(PEERS)
+        for item in self.peers:
+            peer, sep, port = item.partition("=")
+            if not sep or peer.strip() not in PEERS or not port.strip():
+                raise ValueError(f"peers: expected '<peer>=<rpc port>' with <peer> one of {', '.join(PEERS)}; "
+                                 f"got {item!r}")
+            ports[peer.strip()] = port.strip()
+        return ports
 
 
 class BusServices:
-    """:class:`r1det.manager.dialogue.Services` over RPC clients; RpcError becomes ServiceError."""
+    """:class:`r1det.manager.dialogue.Services` over one RPC client per peer; RpcError becomes ServiceError.
+    ``status`` (polled while training) waits ``poll_timeout``, every other command ``rpc_timeout``."""
 
     def __init__(self, node, cfg: ManagerModuleConfig) -> None:
         self.cfg = cfg
-        self.clients = {"detector": node.rpc_client(cfg.detector_rpc, cfg.rpc_timeout),
-                        "gaze": node.rpc_client(cfg.gaze_rpc, cfg.rpc_timeout),
-                        "explorer": node.rpc_client(cfg.explorer_rpc, cfg.rpc_timeout)}
+        self.clients = {peer: node.rpc_client(port, cfg.rpc_timeout) for peer, port in cfg.peer_ports().items()}
 
-    def _call(self, service: str, command: str, timeout: float | None = None) -> str:
+    def call(self, peer: str, command: str) -> str:
         try:
-            return self.clients[service].call(command, timeout)
+            return self.clients[peer].call(command, self.cfg.poll_timeout if command == "status" else self.cfg.rpc_timeout)
         except RpcError as e:
             raise ServiceError(str(e)) from None
-
-    def detector(self, command: str) -> str:
-        return self._call("detector", command, self.cfg.poll_timeout if command == "status" else None)
-
-    def gaze(self, command: str) -> str:
-        return self._call("gaze", command)
-
-    def explorer(self, command: str) -> str:
-        return self._call("explorer", command)
 
 
 class ManagerModule(Module):
     kind = "manager"
     Config = ManagerModuleConfig
     COMMANDS: dict[str, str] = {}  # the grammar's sentences, added per instance in all_commands()
+    SETTINGS = ("centre_radius", "max_age", "poll_period", "max_poll_failures", "train_timeout", "rpc_timeout",
+                "poll_timeout")
+
+    @classmethod
+    def ports(cls, cfg: ManagerModuleConfig) -> tuple[PortSpec, ...]:
+        return (PortSpec("cmd_in", cfg.cmd, "in", Bottle, strict=True, doc="sentences, spoken or typed (none lost)"),
+                PortSpec("dets_in", cfg.dets, "in", Detections,
+                         doc="the detector's output (connect `/detection/dets:o`), for \"what is this\" / \"where is the X\""),
+                PortSpec("speak_out", cfg.speak, "out", Bottle, strict=True,
+                         doc="everything the robot says (one string): replies and announcements"))
 
     def configure(self) -> None:
         cfg = self.config
         dcfg = library_config(DialogueConfig, cfg)
         self.grammar = Grammar.load(cfg.grammar or None)
-        self.cmd_in = self.node.in_port(cfg.cmd, Bottle, strict=True)
-        self.dets_in = self.node.in_port(cfg.dets, Detections)
-        self.speak_out = self.node.out_port(cfg.speak, Bottle, strict=True)
         self.latest: Detections | None = None
         self.sentences = 0
         self.dialogue = Dialogue(BusServices(self.node, cfg), self.latest_detections, dcfg, self.grammar,
                                  MachineSpec.load(cfg.machine or None))
+
+    def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
+        self.dialogue.config = library_config(DialogueConfig, new)
+        self.dialogue.services.cfg = new  # the timeouts
 
     def latest_detections(self) -> Detections | None:
         msg = self.dets_in.read(timeout=0)
@@ -96,13 +109,13 @@ class ManagerModule(Module):
         return self.latest
 
     def all_commands(self) -> dict[str, str]:
-        base = {k: v for k, v in super().all_commands().items() if k in _BUILTINS}
+        base = {k: v for k, v in super().all_commands().items() if k.split()[0] in _BUILTINS}
         return {**base, **{r.form: f"sentence (event {r.event})" for r in self.grammar.rules}}
 
     def handle_line(self, line: str) -> str:
         """Built-ins as usual; any other line is a sentence (no Bottle parsing: "what's this?" is fine)."""
         words = line.split()
-        if len(words) == 1 and words[0] in _BUILTINS:
+        if words and words[0] in _BUILTINS and (len(words) == 1 or words[0] in ("get", "set")):
             return super().handle_line(line)
         if not words:
             return "fail empty sentence; try help"

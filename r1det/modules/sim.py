@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bus import GroundTruth, Image, Joints
+from r1det.bus import GroundTruth, Image, Joints, parse_reply
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
+from r1det.portspec import PortSpec
 from r1det.robot import CAMERAS, HEAD_JOINTS, TORSO_JOINTS
 from r1det.sim.config import SimConfig
 
@@ -70,18 +71,28 @@ class SimModule(Module):
         "rate <hz>": "frames per second of wall-clock time (0: as fast as possible)",
     }
 
+    @classmethod
+    def ports(cls, cfg: SimModuleConfig) -> tuple[PortSpec, ...]:
+        p, size = cfg.prefix, f"{cfg.width}×{cfg.height}"
+        cams = tuple(spec for cam in cfg.cameras for spec in (
+            PortSpec(f"{cam}_rgb_out", f"{p}/{cam}/rgbImage:o", "out", Image, doc=f"{cam} camera, rgb8 {size}"),
+            PortSpec(f"{cam}_depth_out", f"{p}/{cam}/depthImage:o", "out", Image,
+                     doc=f"{cam} camera, depth32f (m) {size}")))
+        return cams + (
+            PortSpec("joints_out", f"{p}/joints:o", "out", Joints,
+                     doc="torso_heave (m), torso_roll/pitch/yaw, neck_pitch/yaw (rad)"),
+            PortSpec("gt_out", f"{p}/gt:o", "out", GroundTruth,
+                     doc="visible boxes, one message per camera per frame (evaluation and the simulated teacher only)"),
+            PortSpec("head_cmd", f"{p}/head/cmd:i", "in", Joints, doc="neck_pitch, neck_yaw targets, clamped to the limits"),
+            PortSpec("torso_cmd", f"{p}/torso/cmd:i", "in", Joints, doc="torso_* targets, clamped to the limits"))
+
     def configure(self) -> None:
         from r1det.sim import Simulator
 
         cfg = self.config
         self.sim = Simulator(library_config(SimConfig, cfg))
-        p = cfg.prefix
-        self.image_out = {cam: (self.node.out_port(f"{p}/{cam}/rgbImage:o", Image),
-                                self.node.out_port(f"{p}/{cam}/depthImage:o", Image)) for cam in cfg.cameras}
-        self.joints_out = self.node.out_port(f"{p}/joints:o", Joints)
-        self.gt_out = self.node.out_port(f"{p}/gt:o", GroundTruth)
-        self.head_cmd = self.node.in_port(f"{p}/head/cmd:i", Joints)
-        self.torso_cmd = self.node.in_port(f"{p}/torso/cmd:i", Joints)
+        self.image_out = {cam: (getattr(self, f"{cam}_rgb_out"), getattr(self, f"{cam}_depth_out"))
+                          for cam in cfg.cameras}
         self.rate = cfg.rate
         self.paused = False
         self.frames = 0
@@ -92,8 +103,8 @@ class SimModule(Module):
         if cfg.scene:
             words = cfg.scene.split(":")
             reply = self._scene(words)
-            if reply.startswith("fail"):
-                raise ValueError(f"scene {cfg.scene!r}: {reply[5:]}")
+            if not (r := parse_reply(reply)).ok:
+                raise ValueError(f"scene {cfg.scene!r}: {r.text}")
         else:
             group0 = self.sim.catalog.groups[0]
             self.sim.scene_handheld(group0[0].name)

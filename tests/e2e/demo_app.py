@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 from collections.abc import Iterator
 
 from r1det.launcher import Launcher, load_manifest
@@ -11,9 +10,7 @@ from r1det.launcher import Launcher, load_manifest
 
 def status(client) -> dict:
     """A module's ``status`` reply as a dict."""
-    reply = client.call("status")
-    assert reply.startswith("ok "), reply
-    return json.loads(reply[3:])
+    return client.ask("status")
 
 
 def overrides(manifest, **by_name):

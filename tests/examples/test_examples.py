@@ -3,13 +3,12 @@ talks to the bus, its inputs made here (camera frames, simulator renders)."""
 from __future__ import annotations
 
 import csv
-import json
 import subprocess
 import sys
 from pathlib import Path
 
 
-from r1det.bus import Detections, connect
+from r1det.bus import Detections, connect, parse_reply
 from tests.helpers import make_frames, wait_until
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -46,9 +45,9 @@ def test_my_module_counts_labels_and_answers_rpc(procs, node):
                              labels=labels))
     rpc = node.rpc_client("/counter/rpc")
     wait_until(lambda: rpc.call("count") == 'ok {"mug": 2, "book": 1}', 20, what="the counts")
-    assert json.loads(rpc.call("status")[3:])["detections"] == 3
+    assert rpc.ask("status")["detections"] == 3
     assert rpc.call("reset") == "ok reset" and rpc.call("count") == "ok {}"
-    assert rpc.call("dance").startswith("fail unknown command 'dance'; accepted: help, status, quit, count, reset")
+    assert rpc.call("dance").startswith("fail unknown command 'dance'; accepted: help, status, get, quit, count, reset")
     assert rpc.call("quit") == "ok bye"
     assert proc.wait(timeout=10) == 0, proc.log_path.read_text()
 
@@ -77,7 +76,7 @@ def test_plain_zenoh_client_reads_detections_and_calls_rpc(procs, node, tmp_path
         i = int(image_seq) % 6  # the near rectangle of make_frames moves 5 px per frame
         assert [int(v) for v in box] == [100 + 5 * i, 100, 150 + 5 * i, 140], line
     reply = lines[4]
-    assert reply.startswith("ok ") and json.loads(reply[3:])["module"] == "blobber"
+    assert parse_reply(reply).json()["module"] == "blobber"
 
 
 def render_folder(folder: Path, names: list[str], motion: str, frames: int, seed: int) -> list[tuple[str, str, list]]:

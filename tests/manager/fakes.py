@@ -27,14 +27,8 @@ class RecordingServices:
             return "ok " + json.dumps(self.detector_status)
         return "ok"
 
-    def detector(self, command: str) -> str:
-        return self._answer("detector", command)
-
-    def gaze(self, command: str) -> str:
-        return self._answer("gaze", command)
-
-    def explorer(self, command: str) -> str:
-        return self._answer("explorer", command)
+    def call(self, peer: str, command: str) -> str:
+        return self._answer(peer, command)
 
     def sent(self, service: str) -> list[str]:
         return [c for s, c in self.calls if s == service and c != "status"]

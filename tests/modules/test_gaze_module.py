@@ -2,7 +2,6 @@
 hand-held object toward the image centre, ``home`` brings the neck back, ``stop`` stops commanding."""
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -32,9 +31,7 @@ def rig(procs, node):
 
 
 def gaze_status(client) -> dict:
-    reply = client.call("status")
-    assert reply.startswith("ok ")
-    return json.loads(reply[3:])
+    return client.ask("status")
 
 
 def blob_offset(port) -> float:

@@ -7,8 +7,6 @@ back once the detector has learned X.
 """
 from __future__ import annotations
 
-import json
-
 import pytest
 
 from r1det.bus import Bottle, connect
@@ -16,9 +14,7 @@ from tests.helpers import wait_until
 
 
 def status(client) -> dict:
-    reply = client.call("status")
-    assert reply.startswith("ok "), reply
-    return json.loads(reply[3:])
+    return client.ask("status")
 
 
 @pytest.fixture
@@ -76,6 +72,16 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
                      ("/detection/dets:o", "/manager/dets:i")):
         assert connect(node, src, dst)["ok"], (src, dst)
     detector = node.rpc_client("/detection/rpc", timeout=15)
+    # settings: the runtime's set/get, checked against the config's field types (here before teaching)
+    assert detector.call("set nms_iou 0.4") == "ok nms_iou = 0.4" and detector.ask("get nms_iou") == 0.4
+    assert detector.call("set train_frames 45") == "ok train_frames = 45"
+    assert detector.call("set train_frames 2.5").startswith("fail train_frames")
+    assert detector.call("set colour 1").startswith("fail unknown parameter 'colour'")
+    assert detector.call("set autosave_dataset false") == "ok autosave_dataset = false"
+    assert detector.ask("get autosave_dataset") is False  # not bool("false")
+    assert detector.call("set threads 4").startswith("fail parameter 'threads' cannot change at run time")
+    assert manager.call("set poll_period 0.1") == "ok poll_period = 0.1"
+    assert manager.call("set width 640").startswith("fail parameter 'width' cannot change")
     obj = "mug_10"  # a test object, shown in hand
     assert node.rpc_client("/sim/rpc", timeout=30).call(f"scene handheld {obj} mixed").startswith("ok")
     assert manager.call("Have a look at this mug 10.") == "ok Let me have a look at the mug 10"

@@ -2,7 +2,6 @@
 the registry follows processes, bad input is dropped and counted, modules stop cleanly."""
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
@@ -83,7 +82,7 @@ def test_rpc_builtins_unknown_command_and_missing_port(pipeline, node):
     client = node.rpc_client("/blobber/rpc")
     help_text = client.call("help")
     assert help_text.startswith("ok") and "set <param> <value>" in help_text and "quit" in help_text
-    status = json.loads(client.call("status")[3:])
+    status = client.ask("status")
     assert status["module"] == "blobber" and "/blobExtractor/depth:i" in status["ports"]
     reply = client.call("fly away")
     assert reply.startswith("fail unknown command 'fly away'") and "set" in reply and "help" in reply
@@ -113,7 +112,7 @@ def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, pa
     # pause the camera: on a latest-only port a valid frame arriving right behind the garbage would
     # replace it unread (counted as overwritten, not as bad)
     assert camera.call("pause") == "ok paused"
-    before = json.loads(client.call("status")[3:])["dropped_bad"]
+    before = client.ask("status")["dropped_bad"]
     if payload == "huge":
         payload = b"\x00" * (70 * 1024 * 1024)
     elif payload == "detections":
@@ -121,7 +120,7 @@ def test_garbage_on_a_real_module_port_is_dropped_and_counted(pipeline, node, pa
     import zenoh
 
     node.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-    wait_until(lambda: json.loads(client.call("status")[3:])["dropped_bad"] > before, 10, what="drop counted")
+    wait_until(lambda: client.ask("status")["dropped_bad"] > before, 10, what="drop counted")
     assert camera.call("resume") == "ok resumed"
     # still alive and still working on valid frames
     dets = node.in_port("/t/after:i", Detections, connect=["/blobExtractor/roi:o"])

@@ -2,8 +2,6 @@
 joint commands move the head within limits, RPC switches scenes."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -89,7 +87,7 @@ def test_sim_rpc_scenes_and_errors(sim, node):
     assert client.call("scene fly").startswith("fail usage: scene")
     assert client.call("rate -1").startswith("fail usage: rate")
     assert client.call("pause") == "ok paused"
-    status = json.loads(client.call("status")[3:])
+    status = client.ask("status")
     assert status["paused"] and status["scene"]["kind"] == "table"
     assert client.call("resume") == "ok resumed" and client.call("reset") == "ok reset"
 

@@ -23,8 +23,7 @@ HELP = {
     "load dataset <name>": "load saved training data and retrain every class from it",
     "list classes": "the known classes",
     "list models": "saved models and datasets",
-    "set <param> <value>": "change a setting (train_frames train_timeout score_threshold nms_iou max_detections)",
-}
+}  # settings (set <param> <value>) are the module runtime's: r1det.module, DetectorModule.SETTINGS
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -34,7 +33,7 @@ class Command:
     """A well-formed command: ``event`` (a trigger of ``fsm/detector.toml``) and its words.
 
     args: train (label), forget (label), save (kind, name), load_model / load_dataset (name),
-    list ("classes" or "models"), set (param, value); none for the others.
+    list ("classes" or "models"); none for the others.
     """
 
     event: str
@@ -67,6 +66,4 @@ def parse(words: list[Any]) -> Command | str | None:
         return Command("save", (w[1], w[2])) if head == "save" else Command(f"load_{w[1]}", (w[2],))
     if head == "list":
         return Command("list", (w[1],)) if w[1:] in (["classes"], ["models"]) else "fail usage: list classes | list models"
-    if head == "set":
-        return Command("set", (w[1], w[2])) if len(w) == 3 else "fail usage: set <param> <value>"
     return None

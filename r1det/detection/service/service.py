@@ -274,8 +274,8 @@ class DetectorService:
         cmd = parse(words)
         if not isinstance(cmd, Command):
             return cmd
-        if cmd.event in ("list", "set"):
-            return self._cmd_list(*cmd.args) if cmd.event == "list" else self._cmd_set(*cmd.args)
+        if cmd.event == "list":
+            return self._cmd_list(*cmd.args)
         if cmd.event == "train":
             return self._cmd_train(*cmd.args)
         if cmd.event in ("forget", "forget_all"):
@@ -365,26 +365,6 @@ class DetectorService:
         with self._det_lock:
             classes = self.detector.classes
         return "ok " + " ".join(classes) if classes else "ok (no classes)"
-
-    _SETTABLE = {"train_frames": "service", "train_timeout": "service", "score_threshold": "detector",
-                 "nms_iou": "detector", "max_detections": "detector"}
-
-    def _cmd_set(self, key: str, text: str) -> str:
-        if key not in self._SETTABLE:
-            return f"fail unknown parameter {key!r}; settable: {', '.join(self._SETTABLE)}"
-        owner = self.config if self._SETTABLE[key] == "service" else self.detector.config
-        kind = type(getattr(owner, key))
-        try:
-            value = kind(float(text)) if kind is int and float(text).is_integer() else kind(text)
-            new = dataclasses.replace(owner, **{key: value})
-        except (TypeError, ValueError) as e:
-            return f"fail {key}: {e}"
-        if self._SETTABLE[key] == "service":
-            self.config = new
-        else:
-            with self._det_lock:
-                self.detector.config = new
-        return f"ok {key} = {value}"
 
     # ------------------------------------------------------------------ status
     def status(self) -> dict[str, Any]:

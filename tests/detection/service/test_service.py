@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -100,10 +101,8 @@ def test_commands_validate_and_refuse_when_busy(extractor, tmp_path):
     assert svc.command(["load", "thing", "x"]).startswith("fail usage: load model <name>")
     assert svc.command(["stop", "refinement"]) == "fail I am not refining now"
     assert svc.command(["start", "refinement"]).startswith("fail no class to refine")
-    assert svc.command(["set", "nms_iou", "0.4"]) == "ok nms_iou = 0.4" and svc.detector.config.nms_iou == 0.4
-    assert svc.command(["set", "train_frames", "20"]) == "ok train_frames = 20"
-    assert svc.command(["set", "train_frames", "2.5"]).startswith("fail train_frames")
-    assert svc.command(["set", "colour", "1"]).startswith("fail unknown parameter 'colour'")
+    # set <param> <value> is the module runtime's now (tests/modules/test_manager_module.py, tests/test_module.py)
+    assert svc.command(["set", "nms_iou", "0.4"]) is None
     assert svc.command(["dance"]) is None  # the module runtime answers unknown commands
     assert svc.command(["train", "mug"]).startswith("ok")
     assert svc.command(["forget", "all"]).startswith("fail busy: learning mug")
@@ -194,7 +193,7 @@ def test_names_cannot_escape_the_data_dir(tmp_path):
 
 def test_features_are_extracted_while_frames_are_still_collected(extractor, tmp_path):
     svc, _ = make(extractor, tmp_path)
-    svc.command(["set", "train_frames", "16"])
+    svc.config = dataclasses.replace(svc.config, train_frames=16)
     assert svc.command(["train", "red"]).startswith("ok collecting 16 frames")
     rng = np.random.default_rng(4)
     calls = extractor.calls
@@ -260,7 +259,7 @@ def test_busy_replies_in_each_state_of_the_running_service(extractor, tmp_path):
     assert svc.command(["train", "mug"]).startswith("ok")  # train: collecting
     assert svc.command(["forget", "all"]) == "fail busy: learning mug; wait until the state is inference"
     assert svc.command(["load", "model", "last"]) == "fail busy: learning mug; wait until the state is inference"
-    assert svc.command(["set", "nms_iou", "0.4"]) == "ok nms_iou = 0.4"
+    # (settings may change in every state: the module runtime's set, tests/modules/test_manager_module.py)
     now[0] = svc.config.train_timeout + 1
     svc.work(timeout=0.01)  # no blob came: the teaching times out
     assert svc.status()["state"] == "inference"

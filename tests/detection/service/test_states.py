@@ -16,12 +16,12 @@ A = None  # allowed
 
 #: state -> the reply (after "fail ") to each command of COMMANDS, or A; "start_refinement" with a class known.
 TABLE = {
-    #                train    forget   forget_all start_r. stop_r.  save     load_m.  load_d.  list set
-    "inference":     (A,      A,       A,        A,       "I am not refining now", A, A, A,   A,   A),
-    "train":         (TRAIN,  TRAIN,   TRAIN,    TRAIN,   TRAIN,   TRAIN,   TRAIN,   TRAIN,   A,   A),
-    "refine":        ("refining: stop refinement first", A, A, A, A, A,     A,       A,       A,   A),
-    "refine_update": (UPDATE, UPDATE,  UPDATE,   UPDATE,  UPDATE,  UPDATE,  UPDATE,  UPDATE,  A,   A),
-    "retrain":       (RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, A,   A),
+    #                train    forget   forget_all start_r. stop_r.  save     load_m.  load_d.  list
+    "inference":     (A,      A,       A,        A,       "I am not refining now", A, A, A,   A),
+    "train":         (TRAIN,  TRAIN,   TRAIN,    TRAIN,   TRAIN,   TRAIN,   TRAIN,   TRAIN,   A),
+    "refine":        ("refining: stop refinement first", A, A, A, A, A,     A,       A,       A),
+    "refine_update": (UPDATE, UPDATE,  UPDATE,   UPDATE,  UPDATE,  UPDATE,  UPDATE,  UPDATE,  A),
+    "retrain":       (RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, A),
 }
 #: How each state is reached from ``inference``: events fired in order.
 PATH = {
@@ -116,8 +116,8 @@ def test_file_checks():
     bad = {**raw, "states": {**raw["states"], "train": {"report": "train", "scores": False}}}
     with pytest.raises(ValueError, match="offers = true or false"):
         DetectorSpec.from_dict(bad)
-    with pytest.raises(ValueError, match="missing \\['set'\\]"):
-        DetectorSpec.from_dict({**raw, "transitions": [t for t in raw["transitions"] if t["trigger"] != "set"]})
+    with pytest.raises(ValueError, match="missing \\['list'\\]"):
+        DetectorSpec.from_dict({**raw, "transitions": [t for t in raw["transitions"] if t["trigger"] != "list"]})
     with pytest.raises(ValueError, match="guards"):
         DetectorSpec.from_dict({**raw, "transitions": raw["transitions"] + [
             {"trigger": "list", "source": "train", "internal": True, "conditions": ["is_sunny"]}]})

@@ -1,0 +1,51 @@
+"""The port tables of ``docs/modules.md``, rendered from each module's :meth:`~r1det.module.Module.ports`.
+
+``python -m r1det.tools.portdoc`` rewrites every block between ``<!-- ports: <kind> -->`` and
+``<!-- /ports -->`` in docs/modules.md with the table of module ``<kind>`` (default config);
+``--check`` only says whether the file is up to date (exit code 1 if not; a test runs it).
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from r1det.modules import load_module_class
+from r1det.portspec import markdown_table
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "modules.md"
+_BLOCK = re.compile(r"(<!-- ports: (?P<kind>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /ports -->)", re.S)
+
+
+def table(kind: str) -> str:
+    """The markdown port table of module ``kind`` with its default config."""
+    cls = load_module_class(kind)
+    return markdown_table(cls.ports(cls.Config()))
+
+
+def render(text: str) -> str:
+    """``text`` with every port block regenerated."""
+    return _BLOCK.sub(lambda m: f"{m.group(1)}{table(m.group('kind'))}\n{m.group(4)}", text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m r1det.tools.portdoc", description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true", help="exit 1 if the file is stale, change nothing")
+    p.add_argument("path", nargs="?", type=Path, default=DOC, help=f"the document (default {DOC})")
+    args = p.parse_args(argv)
+    text = args.path.read_text()
+    new = render(text)
+    if args.check:
+        if new != text:
+            print(f"{args.path} is stale: run python -m r1det.tools.portdoc", file=sys.stderr)
+            return 1
+        return 0
+    if new != text:
+        args.path.write_text(new)
+        print(f"updated {args.path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
