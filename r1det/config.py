@@ -53,7 +53,7 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
         items = [_coerce(name, elem, v) for v in value] if elem is not Any and elem is not Ellipsis else list(value)
         return tuple(items) if origin is tuple else items
     if origin in (tuple, list) and isinstance(value, str):
-        return _coerce(name, hint, [v.strip() for v in value.split(",") if v.strip()])
+        return _coerce(name, hint, [parse_value(v.strip()) for v in value.split(",") if v.strip()])
     if hint in (int, float, str, bool) and not isinstance(value, hint):
         raise ValueError(f"setting {name!r} expects {hint.__name__}, got {value!r}")
     if hint is int and isinstance(value, bool):
