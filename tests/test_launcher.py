@@ -57,12 +57,12 @@ def test_wrong_names_directions_and_types_name_the_manifest_line(tmp_path):
         check_manifest(manifest)
     lines = str(e.value).splitlines()
     assert lines == [
-        f"{path}:21: connection /camera/depthImage:o -> /gaze/joints:i: type mismatch: /camera/depthImage:o "
-        "(camera) writes Image, /gaze/joints:i (gaze) reads Joints",
-        f"{path}:26: connection /blobExtractor/roi -> /gaze/blob:i: no output port /blobExtractor/roi in the "
-        "manifest's modules (did you mean /blobExtractor/roi:o?)",
-        f"{path}:29: connection /gaze/blob:i -> /blobExtractor/roi:o: /gaze/blob:i is an input port of gaze, "
-        "not an output; /blobExtractor/roi:o is an output port of blobber, not an input",
+        (f"{path}:21: connection /camera/depthImage:o -> /gaze/joints:i: type mismatch: /camera/depthImage:o "
+         "(camera) writes Image, /gaze/joints:i (gaze) reads Joints"),
+        (f"{path}:26: connection /blobExtractor/roi -> /gaze/blob:i: no output port /blobExtractor/roi in the "
+         "manifest's modules (did you mean /blobExtractor/roi:o?)"),
+        (f"{path}:29: connection /gaze/blob:i -> /blobExtractor/roi:o: /gaze/blob:i is an input port of gaze, "
+         "not an output; /blobExtractor/roi:o is an output port of blobber, not an input"),
     ]
 
 

@@ -15,7 +15,7 @@ from r1det.modules import load_module_class
 from r1det.portspec import markdown_table
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "modules.md"
-_BLOCK = re.compile(r"(<!-- ports: (?P<kind>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /ports -->)", re.S)
+_BLOCK = re.compile(r"(<!-- ports: (?P<kind>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /ports -->)", re.DOTALL)
 
 
 def table(kind: str) -> str:
