@@ -1,7 +1,8 @@
 """The port tables of ``docs/modules.md``, rendered from each module's :meth:`~r1det.module.Module.ports`.
 
 ``python -m r1det.tools.portdoc`` rewrites every block between ``<!-- ports: <kind> -->`` and
-``<!-- /ports -->`` in docs/modules.md with the table of module ``<kind>`` (default config);
+``<!-- /ports -->`` in docs/modules.md with the table of module ``<kind>`` (default config) and the
+settings it declares changeable at run time (``SETTINGS``);
 ``--check`` only says whether the file is up to date (exit code 1 if not; a test runs it).
 """
 from __future__ import annotations
@@ -19,9 +20,10 @@ _BLOCK = re.compile(r"(<!-- ports: (?P<kind>[a-z_]+) -->\n)(?P<body>.*?)(<!-- /p
 
 
 def table(kind: str) -> str:
-    """The markdown port table of module ``kind`` with its default config."""
+    """The markdown port table of module ``kind`` with its default config, and its run-time settings."""
     cls = load_module_class(kind)
-    return markdown_table(cls.ports(cls.Config()))
+    settable = ", ".join(f"`{name}`" for name in cls.SETTINGS) or "none"
+    return f"{markdown_table(cls.ports(cls.Config()))}\n\nSettings that `set <param> <value>` may change at run time: {settable}."
 
 
 def render(text: str) -> str:

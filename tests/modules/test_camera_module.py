@@ -31,3 +31,6 @@ def test_camera_plays_a_video_file(procs, node, tmp_path):
     assert rgb.read(timeout=0.5) is None
     assert client.call("resume") == "ok resumed"
     assert rgb.read(timeout=5) is not None
+    assert client.call("set rate 60") == "ok rate = 60.0" and client.ask("get rate") == 60.0
+    assert client.call("set rate 0").startswith("fail rate: rate must be positive")
+    assert client.call("set source x").startswith("fail parameter 'source' cannot change at run time")

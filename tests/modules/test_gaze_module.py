@@ -83,6 +83,8 @@ def test_rpc_errors_and_look_around(procs, node):
     assert gaze.call("look").startswith("fail usage: look <label>")
     assert gaze.call("home now").startswith("fail usage: home")
     assert gaze.call("fly").startswith("fail unknown command 'fly'")
+    assert gaze.call("set gain 0.5") == "ok gain = 0.5" and gaze_status(gaze)["config"]["gain"] == 0.5
+    assert gaze.call("set gain 0").startswith("fail gain:")  # GazeConfig's own check
     assert gaze.call("look mug_3") == "ok looking at mug_3"
     assert gaze_status(gaze)["mode"] == "look" and gaze_status(gaze)["label"] == "mug_3"
     assert gaze.call("look-around") == "ok looking around"

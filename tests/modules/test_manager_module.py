@@ -92,6 +92,8 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
     wait_until(lambda: status(manager)["state"] == "inference", 90, 0.2, what="training finished")
     assert status(manager)["last_reply"] == "ok Excellent, now I know the mug 10"
     assert status(detector)["last_trained"] == obj and status(detector)["classes"] == [obj]
+    worker = status(detector)["workers"]["detector"]  # the runtime's worker scores and trains
+    assert worker["running"] and worker["steps"] > 0 and worker["errors"] == 0
     assert status(gaze)["mode"] == "home"
 
     # exploring needs the explorer too: it is absent, so the refinement is undone and the state stays
