@@ -23,8 +23,9 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 from r1det.bus import Node, bottle
 from r1det.bus.bottle import BottleSyntaxError
