@@ -12,7 +12,7 @@ import pytest
 from r1det.bus import Bottle, RpcError
 from r1det.module import Module, ModuleConfig, run_module
 from r1det.portspec import PortSpec
-from tests.conftest import wait_until
+from tests.helpers import wait_until
 
 HOLD_S = 1.0  # how long the held handler waits for a respond() that could only come if they overlapped
 

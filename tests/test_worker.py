@@ -7,14 +7,7 @@ import threading
 import pytest
 
 from r1det.worker import Worker
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
+from tests.helpers import Clock
 
 
 def test_run_once_counts_busy_idle_and_failed_steps():

@@ -219,14 +219,10 @@ class InProcessServices:
     def __init__(self, svc: DetectorService) -> None:
         self.svc = svc
 
-    def detector(self, command: str) -> str:
+    def call(self, peer: str, command: str) -> str:
+        if peer != "detector":
+            return "ok"
         return "ok " + json.dumps(self.svc.status()) if command == "status" else self.svc.command(command.split())
-
-    def gaze(self, command: str) -> str:
-        return "ok"
-
-    def explorer(self, command: str) -> str:
-        return "ok"
 
 
 def test_load_dataset_retrains_in_its_own_state_which_the_manager_does_not_take_for_training(extractor, tmp_path):
