@@ -105,13 +105,14 @@ class DetectorModule(Module):
         )
 
     def configure(self) -> None:
+        from pathlib import Path
+
         import torch
 
         from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
         from r1det.detection.online.detector import OnlineDetector
         from r1det.detection.service.service import Outputs
         from r1det.detection.service.store import ModelStore
-        from pathlib import Path
 
         cfg = self.config
         torch.set_num_threads(cfg.threads)
