@@ -87,6 +87,7 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
     assert manager.call("Have a look at this mug 10.") == "ok Let me have a look at the mug 10"
     assert status(manager)["state"] == "supervised_train" and status(manager)["training"] == obj
     assert status(detector)["state"] == "train" and status(detector)["collecting"]["label"] == obj
+    assert detector.call("set train_timeout 90") == "ok train_timeout = 90.0"  # settings change in every state
     assert status(gaze)["mode"] == "track-blob"
     assert manager.call("look around").startswith("fail I am learning the mug 10 now")
     wait_until(lambda: status(manager)["state"] == "inference", 90, 0.2, what="training finished")
