@@ -29,7 +29,7 @@ _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 @dataclass(frozen=True)
-class Command:
+class DetectorCommand:
     """A well-formed command: ``event`` (a trigger of ``fsm/detector.toml``) and its words.
 
     args: train (label), forget (label), save (kind, name), load_model / load_dataset (name),
@@ -40,7 +40,7 @@ class Command:
     args: tuple[str, ...] = ()
 
 
-def parse(words: list[Any]) -> Command | str | None:
+def parse(words: list[Any]) -> DetectorCommand | str | None:
     """The command in ``words``; a ``fail ...`` reply if its form is wrong; None if it is not the detector's."""
     w = [str(x) for x in words]
     head = w[0]
@@ -49,13 +49,13 @@ def parse(words: list[Any]) -> Command | str | None:
             return "fail usage: train <label>"
         if not _LABEL.match(w[1]):
             return f"fail invalid label {w[1]!r}: use 1-64 letters, digits, '_', '.' or '-'"
-        return Command("train", (w[1],))
+        return DetectorCommand("train", (w[1],))
     if head == "forget":
         if len(w) != 2:
             return "fail usage: forget <label> | forget all"
-        return Command("forget_all") if w[1] == "all" else Command("forget", (w[1],))
+        return DetectorCommand("forget_all") if w[1] == "all" else DetectorCommand("forget", (w[1],))
     if w[:2] in (["start", "refinement"], ["stop", "refinement"]):
-        return Command(f"{w[0]}_refinement") if len(w) == 2 else "fail usage: start refinement | stop refinement"
+        return DetectorCommand(f"{w[0]}_refinement") if len(w) == 2 else "fail usage: start refinement | stop refinement"
     if head in ("save", "load"):
         if len(w) != 3 or w[1] not in ("model", "dataset"):
             return f"fail usage: {head} model <name> | {head} dataset <name>"
@@ -63,7 +63,7 @@ def parse(words: list[Any]) -> Command | str | None:
             check_name(w[2])
         except ValueError as e:
             return f"fail {e}"
-        return Command("save", (w[1], w[2])) if head == "save" else Command(f"load_{w[1]}", (w[2],))
+        return DetectorCommand("save", (w[1], w[2])) if head == "save" else DetectorCommand(f"load_{w[1]}", (w[2],))
     if head == "list":
-        return Command("list", (w[1],)) if w[1:] in (["classes"], ["models"]) else "fail usage: list classes | list models"
+        return DetectorCommand("list", (w[1],)) if w[1:] in (["classes"], ["models"]) else "fail usage: list classes | list models"
     return None

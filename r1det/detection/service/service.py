@@ -29,7 +29,7 @@ import numpy as np
 
 from r1det.detection.online.detector import DetectionResult, OnlineDetector
 from r1det.detection.service import persistence
-from r1det.detection.service.commands import HELP, Command, parse
+from r1det.detection.service.commands import HELP, DetectorCommand, parse
 from r1det.detection.service.refinement import RefinementSession
 from r1det.detection.service.states import DetectorSpec, DetectorStates
 from r1det.detection.service.store import ModelStore
@@ -272,7 +272,7 @@ class DetectorService:
     def command(self, words: list[Any]) -> str | None:
         """Answer one tokenised command; None if it is not a detector command."""
         cmd = parse(words)
-        if not isinstance(cmd, Command):
+        if not isinstance(cmd, DetectorCommand):
             return cmd
         if cmd.event == "list":
             return self._cmd_list(*cmd.args)
@@ -336,7 +336,7 @@ class DetectorService:
             self._wake.notify_all()
             return f"ok updating the model with {n} annotated frames"
 
-    def _cmd_file(self, cmd: Command) -> str:
+    def _cmd_file(self, cmd: DetectorCommand) -> str:
         event = cmd.event
         with self._lock:
             if (refused := self._refused(event, move=False)) is not None:
