@@ -12,3 +12,11 @@ def data_path(folder: str) -> Path:
         if candidate.is_dir():
             return candidate
     raise FileNotFoundError(f"data folder {folder!r} not found (looked in the package and the checkout)")
+
+
+def load_toml(path: str | Path | None, folder: str, default: str) -> dict:
+    """The TOML table in ``path``, or in the shipped ``<folder>/<default>`` when ``path`` is None."""
+    import tomllib
+
+    with open(Path(path) if path else data_path(folder) / default, "rb") as f:
+        return tomllib.load(f)

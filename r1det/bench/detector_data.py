@@ -84,6 +84,18 @@ def frames_per_motion(total: int, n_motions: int) -> list[int]:
     return [base + (1 if i < extra else 0) for i in range(n_motions)]
 
 
+def _head_frame(sim, source: str, scene: int, only: str | None = None) -> LabelledFrame | None:
+    """The head camera's render with its valid ground-truth boxes (those of ``only``, or of every visible
+    object); None when no box is left."""
+    cam = sim.render(("head",)).cameras["head"]
+    h, w = cam.rgb.shape[:2]
+    gt = [g for g in cam.gt if only is None or g.label == only]
+    boxes, labels = keep_valid_boxes(np.array([g.box for g in gt], np.float32), [g.label for g in gt], h, w)
+    if len(boxes) == 0:
+        return None
+    return LabelledFrame(np.ascontiguousarray(cam.rgb), boxes, labels, source, scene)
+
+
 def handheld_frames(sim, objects: Sequence[str], spec: HandheldSpec, desc: str = "render hand-held") -> list[LabelledFrame]:
     """Hand-held frames of each object, its GT box only.
 
@@ -111,13 +123,10 @@ def handheld_frames(sim, objects: Sequence[str], spec: HandheldSpec, desc: str =
                 tries += 1
                 for _ in range(spec.steps_between):
                     sim.step()
-                cam = sim.render(("head",)).cameras["head"]
-                h, w = cam.rgb.shape[:2]
-                boxes, labels = keep_valid_boxes(np.array([g.box for g in cam.gt if g.label == name], np.float32),
-                                                 [g.label for g in cam.gt if g.label == name], h, w)
-                if len(boxes) == 0:
+                frame = _head_frame(sim, motion, k, only=name)
+                if frame is None:
                     continue
-                out.append(LabelledFrame(np.ascontiguousarray(cam.rgb), boxes, labels, motion, k))
+                out.append(frame)
                 kept += 1
                 bar.update(1)
     bar.close()
@@ -146,13 +155,10 @@ def table_frames(sim, spec: TableSpec, desc: str = "render table-top") -> list[L
                                    "neck_yaw": float(rng.uniform(*TABLE_YAW))})
             for _ in range(TABLE_SETTLE_STEPS):
                 sim.step()
-            cam = sim.render(("head",)).cameras["head"]
-            h, w = cam.rgb.shape[:2]
-            boxes, labels = keep_valid_boxes(np.array([g.box for g in cam.gt], np.float32),
-                                             [g.label for g in cam.gt], h, w)
-            if len(boxes) == 0:
+            frame = _head_frame(sim, arrangement, group)
+            if frame is None:
                 continue
-            out.append(LabelledFrame(np.ascontiguousarray(cam.rgb), boxes, labels, arrangement, group))
+            out.append(frame)
             kept += 1
             bar.update(1)
     bar.close()

@@ -90,6 +90,11 @@ def _image_size(width: Any, height: Any, what: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
+def _labelled_boxes(labels: list[str], boxes: np.ndarray) -> str:
+    """``(mug 10 20 50 80) (cup ...)``: labels with their boxes in whole pixels, for ``summary()``."""
+    return " ".join(f"({lab} {b[0]:.0f} {b[1]:.0f} {b[2]:.0f} {b[3]:.0f})" for lab, b in zip(labels, boxes))
+
+
 def _str_list(v: Any, what: str) -> list[str]:
     if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
         raise DecodeError(f"{what}: expected a list of strings")
@@ -305,7 +310,7 @@ class GroundTruth(Message):
             raise DecodeError(str(e)) from None
 
     def summary(self) -> str:
-        items = " ".join(f"({lab} {b[0]:.0f} {b[1]:.0f} {b[2]:.0f} {b[3]:.0f})" for lab, b in zip(self.labels, self.boxes))
+        items = _labelled_boxes(self.labels, self.boxes)
         return f"GroundTruth {self.camera} image_seq={self.image_seq} n={len(self.labels)} {items}".rstrip()
 
 
@@ -427,7 +432,7 @@ class Annotation(Message):
             raise DecodeError(str(e)) from None
 
     def summary(self) -> str:
-        items = " ".join(f"({lab} {b[0]:.0f} {b[1]:.0f} {b[2]:.0f} {b[3]:.0f})" for lab, b in zip(self.labels, self.boxes))
+        items = _labelled_boxes(self.labels, self.boxes)
         return f"Annotation id={self.request_id} by={self.annotator} image_seq={self.image_seq} {items}".rstrip()
 
 

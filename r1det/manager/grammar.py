@@ -8,11 +8,10 @@ leading articles, so spoken names meet catalog names: "the mug 3" and "mug_3" bo
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from r1det.resources import data_path
+from r1det.resources import load_toml
 
 ARTICLES = ("the", "a", "an", "this", "that", "my")
 _WORD = r"[a-z0-9_]+"
@@ -109,9 +108,7 @@ class Grammar:
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Grammar":
         """Read ``path`` (default: the shipped ``fsm/grammar.toml``)."""
-        path = Path(path) if path else data_path("fsm") / "grammar.toml"
-        with open(path, "rb") as f:
-            return cls.from_dict(tomllib.load(f))
+        return cls.from_dict(load_toml(path, "fsm", "grammar.toml"))
 
     @property
     def events(self) -> list[str]:

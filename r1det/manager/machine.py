@@ -7,14 +7,13 @@ current one) and has no automatic ``to_<state>`` triggers: only the file's trans
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from transitions import Machine
 
-from r1det.resources import data_path
+from r1det.resources import load_toml
 
 _TRANSITION_KEYS = {"trigger", "source", "dest", "internal", "conditions", "unless", "before", "after"}
 _CALLBACK_KEYS = ("conditions", "unless", "before", "after")
@@ -102,9 +101,7 @@ class MachineSpec:
     @classmethod
     def load(cls, path: str | Path | None = None) -> "MachineSpec":
         """Read ``path`` (default: the shipped ``fsm/manager.toml``)."""
-        path = Path(path) if path else data_path("fsm") / "manager.toml"
-        with open(path, "rb") as f:
-            return cls.from_dict(tomllib.load(f))
+        return cls.from_dict(load_toml(path, "fsm", "manager.toml"))
 
     @property
     def triggers(self) -> list[str]:

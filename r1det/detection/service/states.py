@@ -8,7 +8,6 @@ returns the refusal text; :meth:`DetectorStates.refusal` only asks. Not thread-s
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,7 +15,7 @@ from typing import Any
 from transitions import Machine
 
 from r1det.manager.machine import MachineSpec
-from r1det.resources import data_path
+from r1det.resources import load_toml
 
 #: What the manager may read in ``status()["state"]`` (see ``r1det/manager/dialogue.py``).
 REPORTED = ("inference", "train", "refine", "retrain")
@@ -73,8 +72,7 @@ class DetectorSpec:
     @classmethod
     def load(cls, path: str | Path | None = None) -> "DetectorSpec":
         """Read ``path`` (default: the shipped ``fsm/detector.toml``)."""
-        with open(Path(path) if path else data_path("fsm") / "detector.toml", "rb") as f:
-            return cls.from_dict(tomllib.load(f))
+        return cls.from_dict(load_toml(path, "fsm", "detector.toml"))
 
 
 class _Facts:
