@@ -18,7 +18,6 @@ import struct
 import msgpack
 import zenoh
 
-
 FLOAT32 = ("boxes", "scores")
 
 

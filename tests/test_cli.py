@@ -115,8 +115,9 @@ def test_module_help_lists_the_kinds(helps):
 
 @pytest.mark.parametrize("path", KINDS, ids=" ".join)
 def test_module_kind_help_lists_its_settings(helps, path):
-    from r1det.modules import load_module_class
     import dataclasses
+
+    from r1det.modules import load_module_class
 
     got = helps[" ".join(path + ("--help",))]
     assert got["code"] == 0, got

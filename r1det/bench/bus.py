@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from r1det.bus import Bottle, Detections, Image, Node
+from r1det.bus import Detections, Image, Node
 from r1det.bus.config import BusConfig
 
 W, H = 640, 480

@@ -43,8 +43,8 @@ from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, TableSpec, handheld_frames, table_frames
 from r1det.bench.detector_eval import predict_online, score, top1_breakdown
 from r1det.bench.detector_report import TARGETS, format_table, plot_report, speedup_verdict, table_rows
-from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
+from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult
@@ -96,7 +96,7 @@ class DetectorBenchConfig:
             raise ValueError("expected seed >= 0, baseline_epochs >= 0, baseline_evals >= 0, baseline_minutes > 0")
 
     @classmethod
-    def quick(cls, **overrides: Any) -> "DetectorBenchConfig":
+    def quick(cls, **overrides: Any) -> DetectorBenchConfig:
         """The ``--quick`` preset: 40 frames per object, 6 held-out, 4 views per table scene, 5-minute baseline."""
         base = dict(train_frames=40, heldout_frames=6, table_frames=4, fps_frames=100, baseline_minutes=5.0,
                     baseline_evals=9, eval_incremental=False)

@@ -22,8 +22,8 @@ import torch
 from r1det.bench.detector import DetectorBenchConfig, learn_classes, render_frames
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_eval import predict_online, score
-from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
+from r1det.detection.online.config import OnlineDetectorConfig
 
 
 class TopProposals:

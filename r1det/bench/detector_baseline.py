@@ -22,8 +22,8 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from r1det.detection.offline.backbone import EfficientNetLite0Backbone
 from r1det.bench.faster_rcnn import build_faster_rcnn
+from r1det.detection.offline.backbone import EfficientNetLite0Backbone
 from r1det.detection.offline.stage import OfflineStage
 from r1det.detection.pretrain.data import LabelledFrame
 
@@ -105,7 +105,7 @@ class PartlyTrainableTrunk(EfficientNetLite0Backbone):
                 for p in block.parameters():
                     p.requires_grad_(True)
 
-    def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":  # the parent's forward is all no_grad
+    def forward(self, x: Tensor) -> OrderedDict[str, Tensor]:  # the parent's forward is all no_grad
         return self.run_trunk(x, grad_from=self.trainable_from)
 
 

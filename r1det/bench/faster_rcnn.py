@@ -28,7 +28,7 @@ class TrunkWithNeck(nn.Module):
         self.neck = neck
         self.out_channels = neck.out_channels
 
-    def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":
+    def forward(self, x: Tensor) -> OrderedDict[str, Tensor]:
         return self.neck(self.trunk(x))
 
 

@@ -1,7 +1,19 @@
 """YARP-style ports over Eclipse Zenoh: names, typed messages, ports, RPC, registry, router; SeqJoin pairs streams."""
 from r1det.bus.config import BusConfig, load_bus_config
-from r1det.bus.messages import (Annotation, AnnotationRequest, Bottle, DecodeError, Detections, GroundTruth,
-                                Image, Joints, Message, decode, encode, message_type)
+from r1det.bus.messages import (
+    Annotation,
+    AnnotationRequest,
+    Bottle,
+    DecodeError,
+    Detections,
+    GroundTruth,
+    Image,
+    Joints,
+    Message,
+    decode,
+    encode,
+    message_type,
+)
 from r1det.bus.node import BusError, Node
 from r1det.bus.ports import InPort, OutPort, PortStats
 from r1det.bus.registry import admin, connect, disconnect, find_port, list_ports

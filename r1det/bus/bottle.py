@@ -7,9 +7,9 @@ YARP's C++ Bottle is not available from Python without the YARP bindings, hence 
 """
 from __future__ import annotations
 
-from typing import Union
+from typing import TypeAlias
 
-Value = Union[int, float, str, list["Value"]]
+Value: TypeAlias = int | float | str | list["Value"]
 
 
 class BottleSyntaxError(ValueError):

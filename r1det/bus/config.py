@@ -26,9 +26,10 @@ import json
 import os
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import platformdirs
 import zenoh
@@ -79,7 +80,7 @@ class BusConfig:
             if "/" not in ep:
                 raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
 
-    def replace(self, **changes: Any) -> "BusConfig":
+    def replace(self, **changes: Any) -> BusConfig:
         """A copy with some fields changed (None values are ignored)."""
         changes = {k: v for k, v in changes.items() if v is not None}
         for key in ("connect", "listen"):

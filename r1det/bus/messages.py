@@ -115,7 +115,7 @@ class Message:
         raise NotImplementedError
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Message":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Message:
         raise NotImplementedError
 
     def summary(self) -> str:
@@ -147,21 +147,21 @@ class Image(Message):
     data: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.uint8))
 
     @classmethod
-    def rgb(cls, array: np.ndarray, seq: int = -1, stamp: float | None = None) -> "Image":
+    def rgb(cls, array: np.ndarray, seq: int = -1, stamp: float | None = None) -> Image:
         a = np.asarray(array)
         if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
             raise ValueError(f"an rgb8 image is uint8 [H, W, 3], got {a.dtype} {a.shape}")
         return cls(seq, _now() if stamp is None else stamp, a.shape[1], a.shape[0], "rgb8", a)
 
     @classmethod
-    def depth(cls, array: np.ndarray, seq: int = -1, stamp: float | None = None) -> "Image":
+    def depth(cls, array: np.ndarray, seq: int = -1, stamp: float | None = None) -> Image:
         a = np.asarray(array, dtype=np.float32)
         if a.ndim != 2:
             raise ValueError(f"a depth32f image is float32 [H, W] metres, got shape {a.shape}")
         return cls(seq, _now() if stamp is None else stamp, a.shape[1], a.shape[0], "depth32f", a)
 
     @classmethod
-    def jpeg(cls, array: np.ndarray, quality: int = 90, seq: int = -1, stamp: float | None = None) -> "Image":
+    def jpeg(cls, array: np.ndarray, quality: int = 90, seq: int = -1, stamp: float | None = None) -> Image:
         import cv2
 
         a = np.asarray(array)
@@ -189,7 +189,7 @@ class Image(Message):
                 "data": _pack_array(self.data, dtype)}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Image":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Image:
         w, h, enc = d.get("width"), d.get("height"), d.get("encoding")
         if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
             raise DecodeError(f"Image: width/height must be positive integers, got {w!r}×{h!r}")
@@ -250,7 +250,7 @@ class Detections(Message):
                 "classes": list(self.classes), "width": self.width, "height": self.height}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Detections":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Detections:
         boxes = _unpack_array(d.get("boxes"), "float32", "Detections.boxes", 2)
         _check_boxes(boxes, "Detections")
         scores = _unpack_array(d.get("scores"), "float32", "Detections.scores", 1)
@@ -298,7 +298,7 @@ class GroundTruth(Message):
                 "visible_px": _pack_array(self.visible_px, "int32")}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "GroundTruth":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> GroundTruth:
         boxes = _unpack_array(d.get("boxes"), "float32", "GroundTruth.boxes", 2)
         _check_boxes(boxes, "GroundTruth")
         vis = _unpack_array(d.get("visible_px"), "int32", "GroundTruth.visible_px", 1)
@@ -335,7 +335,7 @@ class Joints(Message):
         return {"names": list(self.names), "positions": _pack_array(self.positions, "float64")}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Joints":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Joints:
         pos = _unpack_array(d.get("positions"), "float64", "Joints.positions", 1)
         if not np.isfinite(pos).all():
             raise DecodeError("Joints: positions must be finite")
@@ -373,7 +373,7 @@ class AnnotationRequest(Message):
                 "scores": _pack_array(self.scores, "float32"), "reason": self.reason}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "AnnotationRequest":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> AnnotationRequest:
         image = _decode_map(d.get("image"), Image)
         boxes = _unpack_array(d.get("boxes"), "float32", "AnnotationRequest.boxes", 2)
         _check_boxes(boxes, "AnnotationRequest")
@@ -418,7 +418,7 @@ class Annotation(Message):
                 "image": None if self.image is None else _encode_map(self.image)}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Annotation":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Annotation:
         boxes = _unpack_array(d.get("boxes"), "float32", "Annotation.boxes", 2)
         _check_boxes(boxes, "Annotation")
         image = None if d.get("image") is None else _decode_map(d["image"], Image)
@@ -445,7 +445,7 @@ class Bottle(Message):
     values: list[Any] = field(default_factory=list)
 
     @classmethod
-    def parse(cls, line: str, seq: int = -1, stamp: float | None = None) -> "Bottle":
+    def parse(cls, line: str, seq: int = -1, stamp: float | None = None) -> Bottle:
         return cls(seq, _now() if stamp is None else stamp, bottle.parse(line))
 
     @property
@@ -456,7 +456,7 @@ class Bottle(Message):
         return {"values": self.values}
 
     @classmethod
-    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> "Bottle":
+    def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Bottle:
         values = d.get("values")
         if not isinstance(values, list):
             raise DecodeError("Bottle: values must be a list")

@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
 from r1det.bus import names
 from r1det.bus.config import BusConfig, load_bus_config
 from r1det.bus.messages import Message
+from r1det.bus.ports import InPort, OutPort
+from r1det.bus.rpc import RpcClient, RpcServer
 
 log = logging.getLogger(__name__)
 
@@ -55,16 +58,12 @@ class Node:
         self.callback_lock: threading.RLock | None = None
 
     # ------------------------------------------------------------ factories
-    def out_port(self, name: str, msg_type: type[Message], strict: bool = False) -> "OutPort":
-        from r1det.bus.ports import OutPort
-
+    def out_port(self, name: str, msg_type: type[Message], strict: bool = False) -> OutPort:
         return self._keep(OutPort(self, name, msg_type, strict=strict))
 
     def in_port(self, name: str, msg_type: type[Message], strict: bool = False,
                 connect: list[str] | tuple[str, ...] = (), queue_size: int = 1024,
-                callback: Callable[[Message], None] | None = None) -> "InPort":
-        from r1det.bus.ports import InPort
-
+                callback: Callable[[Message], None] | None = None) -> InPort:
         if callback is not None:
             callback = self._serialised(callback)
         port = self._keep(InPort(self, name, msg_type, strict=strict, queue_size=queue_size, callback=callback))
@@ -72,14 +71,10 @@ class Node:
             port.connect(src)
         return port
 
-    def rpc_server(self, name: str, handler: Callable[[str], str]) -> "RpcServer":
-        from r1det.bus.rpc import RpcServer
-
+    def rpc_server(self, name: str, handler: Callable[[str], str]) -> RpcServer:
         return self._keep(RpcServer(self, name, self._serialised(handler)))
 
-    def rpc_client(self, name: str, timeout: float = 10.0) -> "RpcClient":
-        from r1det.bus.rpc import RpcClient
-
+    def rpc_client(self, name: str, timeout: float = 10.0) -> RpcClient:
         return RpcClient(self, name, timeout=timeout)
 
     def _serialised(self, fn: Callable[[Any], Any]) -> Callable[[Any], Any]:
@@ -134,7 +129,7 @@ class Node:
     def closed(self) -> bool:
         return self._closed
 
-    def __enter__(self) -> "Node":
+    def __enter__(self) -> Node:
         return self
 
     def __exit__(self, *exc: object) -> None:

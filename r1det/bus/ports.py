@@ -21,13 +21,17 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from r1det.bus import names
 from r1det.bus.messages import Annotation, AnnotationRequest, DecodeError, Image, Message, decode, encode
+
+if TYPE_CHECKING:  # node.py imports this module
+    from r1det.bus.node import Node
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +53,7 @@ class PortStats:
 class _Port:
     kind = ""
 
-    def __init__(self, node, name: str, msg_type: type[Message]) -> None:
+    def __init__(self, node: Node, name: str, msg_type: type[Message]) -> None:
         self.node = node
         self.name = names.validate_port_name(name)
         self.msg_type = msg_type
@@ -88,7 +92,7 @@ class OutPort(_Port):
 
     kind = "out"
 
-    def __init__(self, node, name: str, msg_type: type[Message], strict: bool = False) -> None:
+    def __init__(self, node: Node, name: str, msg_type: type[Message], strict: bool = False) -> None:
         super().__init__(node, name, msg_type)
         self.strict = strict
         blocking = strict or issubclass(msg_type, _BLOCKING_TYPES)
@@ -140,14 +144,14 @@ class InPort(_Port):
 
     kind = "in"
 
-    def __init__(self, node, name: str, msg_type: type[Message], strict: bool = False,
+    def __init__(self, node: Node, name: str, msg_type: type[Message], strict: bool = False,
                  queue_size: int = 1024, callback: Callable[[Message], None] | None = None) -> None:
         super().__init__(node, name, msg_type)
         self.strict = strict
         # latest-only: a one-slot deque under a condition; strict: a C-level SimpleQueue, whose put/get
         # cost less per message than a Python condition (measurable at thousands of images per second)
         self._buf: collections.deque = collections.deque(maxlen=1)
-        self._queue: "queue.SimpleQueue[zenoh.Sample | None]" = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[zenoh.Sample | None] = queue.SimpleQueue()
         self._queue_size = queue_size
         self._cond = threading.Condition()
         self._subs: dict[str, zenoh.Subscriber] = {}

@@ -13,12 +13,16 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
 from r1det.bus import names
+
+if TYPE_CHECKING:  # node.py imports this module
+    from r1det.bus.node import Node
 
 log = logging.getLogger(__name__)
 
@@ -69,12 +73,12 @@ class RpcServer:
 
     kind = "rpc"
 
-    def __init__(self, node, name: str, handler: Callable[[str], str]) -> None:
+    def __init__(self, node: Node, name: str, handler: Callable[[str], str]) -> None:
         self.node = node
         self.name = names.validate_port_name(name)
         self.handler = handler
         self.served = 0
-        self._queries: "queue.Queue[zenoh.Query | None]" = queue.Queue()
+        self._queries: queue.Queue[zenoh.Query | None] = queue.Queue()
         self._queryable = node.session.declare_queryable(names.rpc_key(node.namespace, self.name), self._queries.put)
         self._token = node.declare_token("rpc", "Bottle", self.name)
         self._admin = node.session.declare_queryable(names.admin_key(node.namespace, self.name), self._on_admin)
@@ -121,7 +125,7 @@ class RpcServer:
 class RpcClient:
     """Sends text commands to an RPC port and returns the reply line."""
 
-    def __init__(self, node, name: str, timeout: float = 10.0) -> None:
+    def __init__(self, node: Node, name: str, timeout: float = 10.0) -> None:
         self.node = node
         self.name = names.validate_port_name(name)
         self.timeout = timeout

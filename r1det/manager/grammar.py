@@ -89,7 +89,7 @@ class Grammar:
         self.rules = rules
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Grammar":
+    def from_dict(cls, data: dict) -> Grammar:
         raw = data.get("rule")
         if not isinstance(raw, list) or not raw:
             raise ValueError("grammar: expected a non-empty [[rule]] array")
@@ -106,7 +106,7 @@ class Grammar:
         return cls(rules)
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> "Grammar":
+    def load(cls, path: str | Path | None = None) -> Grammar:
         """Read ``path`` (default: the shipped ``fsm/grammar.toml``)."""
         return cls.from_dict(load_toml(path, "fsm", "grammar.toml"))
 

@@ -56,7 +56,7 @@ class MachineSpec:
     say: dict[str, str]
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "MachineSpec":
+    def from_dict(cls, data: dict[str, Any]) -> MachineSpec:
         raw_states = data.get("states")
         if not isinstance(raw_states, dict) or not raw_states:
             raise ValueError("state machine: expected a [states.<name>] table per state")
@@ -99,7 +99,7 @@ class MachineSpec:
         return out
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> "MachineSpec":
+    def load(cls, path: str | Path | None = None) -> MachineSpec:
         """Read ``path`` (default: the shipped ``fsm/manager.toml``)."""
         return cls.from_dict(load_toml(path, "fsm", "manager.toml"))
 

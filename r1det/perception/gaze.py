@@ -39,13 +39,13 @@ class HeadPose:
         return {NECK_PITCH: self.pitch, NECK_YAW: self.yaw}
 
     @classmethod
-    def from_joints(cls, joints: Mapping[str, float]) -> "HeadPose | None":
+    def from_joints(cls, joints: Mapping[str, float]) -> HeadPose | None:
         """The head pose in a joint name -> radians mapping, or None when it lacks a neck joint."""
         if NECK_PITCH not in joints or NECK_YAW not in joints:
             return None
         return cls(float(joints[NECK_PITCH]), float(joints[NECK_YAW]))
 
-    def distance(self, other: "HeadPose") -> float:
+    def distance(self, other: HeadPose) -> float:
         """Largest of the two angle differences, radians."""
         return max(abs(self.pitch - other.pitch), abs(self.yaw - other.yaw))
 
@@ -96,7 +96,7 @@ class GazeConfig:
         """Focal length in pixels."""
         return self.fx if self.fx > 0 else focal_from_hfov(self.width, self.hfov_deg)
 
-    def for_image(self, size: tuple[int, int] | None) -> "GazeConfig":
+    def for_image(self, size: tuple[int, int] | None) -> GazeConfig:
         """This config for images of ``size`` = (width, height) pixels of the same camera (a set ``fx``
         scales with the width); itself when ``size`` is None (not known) or already its size."""
         if size is None or size == (self.width, self.height):

@@ -394,7 +394,7 @@ class Simulator:
         """Release the renderer (idempotent)."""
         self._renderer.close()
 
-    def __enter__(self) -> "Simulator":
+    def __enter__(self) -> Simulator:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -1,11 +1,22 @@
 """Codecs and Bottle tokenising, without a network."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from r1det.bus import (Annotation, AnnotationRequest, Bottle, DecodeError, Detections, GroundTruth, Image, Joints,
-                       decode, encode)
-from r1det.bus import bottle
+from r1det.bus import (
+    Annotation,
+    AnnotationRequest,
+    Bottle,
+    DecodeError,
+    Detections,
+    GroundTruth,
+    Image,
+    Joints,
+    bottle,
+    decode,
+    encode,
+)
 from tests.helpers import reframe
 
 

@@ -7,7 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 from r1det.bus import Detections, connect, parse_reply
 from tests.helpers import make_frames, wait_until
 

@@ -9,10 +9,10 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from r1det.bus import Detections, Image, RpcError, connect, disconnect, encode, list_ports
-from r1det.bus import names
+from r1det.bus import Detections, Image, RpcError, connect, encode, list_ports, names
 from tests.helpers import drain, make_frames, reframe, wait_until
 
 

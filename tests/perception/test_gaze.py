@@ -6,11 +6,21 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from r1det.boxes import centre as box_centre
-from r1det.perception.gaze import (GazeConfig, HeadPose, PoseHistory, clamp_pose, focal_from_hfov, pick_box,
-                                   pixel_to_angle_error, scan_pose, servo_target)
+from r1det.perception.gaze import (
+    GazeConfig,
+    HeadPose,
+    PoseHistory,
+    clamp_pose,
+    focal_from_hfov,
+    pick_box,
+    pixel_to_angle_error,
+    scan_pose,
+    servo_target,
+)
 
 CFG = GazeConfig()
 CX, CY = 159.5, 119.5

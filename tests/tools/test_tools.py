@@ -9,10 +9,9 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
-from r1det.bus import Bottle, Detections, Joints, list_ports
+from r1det.bus import Detections, Joints, list_ports
 from tests.helpers import drain, make_frames, wait_until
 
 

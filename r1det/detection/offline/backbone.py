@@ -101,15 +101,15 @@ class EfficientNetLite0Backbone(nn.Module):
         """Stride (pixels of the input per feature cell) of each returned level."""
         return {lv: LEVELS[lv][2] for lv in self.levels}
 
-    def train(self, mode: bool = True) -> "EfficientNetLite0Backbone":
+    def train(self, mode: bool = True) -> EfficientNetLite0Backbone:
         """The trunk is frozen: it stays in eval mode whatever `mode` is, so BatchNorm never updates."""
         return super().train(False)
 
     @torch.no_grad()
-    def forward(self, x: Tensor) -> "OrderedDict[str, Tensor]":
+    def forward(self, x: Tensor) -> OrderedDict[str, Tensor]:
         return self.run_trunk(x, grad_from=None)
 
-    def run_trunk(self, x: Tensor, grad_from: int | None) -> "OrderedDict[str, Tensor]":
+    def run_trunk(self, x: Tensor, grad_from: int | None) -> OrderedDict[str, Tensor]:
         """The stem and blocks up to the deepest wanted level -> {level: Tensor[B, C, h, w]}.
 
         ``grad_from``: index of the first block that records gradients (when grad mode is on; 0 also
@@ -132,7 +132,7 @@ class EfficientNetLite0Backbone(nn.Module):
         return out
 
     @torch.no_grad()
-    def fused_for_inference(self) -> "EfficientNetLite0Backbone":
+    def fused_for_inference(self) -> EfficientNetLite0Backbone:
         """A frozen copy for inference, equal up to float round-off (about 1e-6 relative):
 
         - every BatchNorm folded into the convolution before it (exact in eval mode);

@@ -106,7 +106,7 @@ class FeatureExtractor:
         self.config = config
 
     @classmethod
-    def from_weights(cls, path: Path | None = None, config: ExtractorConfig = ExtractorConfig()) -> "FeatureExtractor":
+    def from_weights(cls, path: Path | None = None, config: ExtractorConfig = ExtractorConfig()) -> FeatureExtractor:
         """Load ``path`` (default: the shipped weights, see :func:`shipped_weights_path`)."""
         loaded = load_stage(Path(path) if path is not None else shipped_weights_path())
         return cls(loaded.stage, loaded.normalizer, config=config)
@@ -121,7 +121,7 @@ class FeatureExtractor:
         return self.stage.classes
 
     @torch.no_grad()
-    def trunk(self, images: list[np.ndarray]) -> tuple["OrderedDict[str, Tensor]", list[tuple[int, int]]]:
+    def trunk(self, images: list[np.ndarray]) -> tuple[OrderedDict[str, Tensor], list[tuple[int, int]]]:
         """Frozen trunk features of same-sized images, padded to the stage's size_divisible.
 
         Returns: ({level: Tensor[B, C, h, w]}, B (H, W) sizes in pixels).
@@ -135,7 +135,7 @@ class FeatureExtractor:
         return self.backbone(x), [(int(h), int(w))] * x.shape[0]
 
     @torch.no_grad()
-    def extract_from_trunk(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]],
+    def extract_from_trunk(self, trunk: OrderedDict[str, Tensor], image_sizes: list[tuple[int, int]],
                            mode: str = "test", boxes: Sequence[Tensor] | None = None) -> list[tuple[Tensor, Tensor]]:
         """As :meth:`extract`, from precomputed trunk features (used by pre-training's cache)."""
         if mode not in MODES:

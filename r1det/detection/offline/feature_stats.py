@@ -23,12 +23,12 @@ class PretrainNormalizer(FeatureNormalizer):
         return self.mean
 
     @classmethod
-    def from_features(cls, features: Tensor) -> "PretrainNormalizer":
+    def from_features(cls, features: Tensor) -> PretrainNormalizer:
         """Fit on Tensor[N, D] features."""
         return cls().fit(features)  # type: ignore[return-value]
 
     @classmethod
-    def from_stats(cls, mu: Tensor, mean_norm: float) -> "PretrainNormalizer":
+    def from_stats(cls, mu: Tensor, mean_norm: float) -> PretrainNormalizer:
         """Rebuild from stored statistics (mu Tensor[D], mean_norm > 0)."""
         n = cls()
         n.load_state_dict({"mean": mu.float(), "mean_norm": float(mean_norm), "target_norm": n.target_norm})

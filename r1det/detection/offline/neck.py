@@ -41,7 +41,7 @@ class Neck(nn.Module):
         self.out_channels = config.out_channels
         self.fpn = FeaturePyramidNetwork([in_channels[n] for n in self.names], config.out_channels)
 
-    def forward(self, features: "OrderedDict[str, Tensor]") -> "OrderedDict[str, Tensor]":
+    def forward(self, features: OrderedDict[str, Tensor]) -> OrderedDict[str, Tensor]:
         missing = [n for n in self.names if n not in features]
         if missing:
             raise ValueError(f"features is missing levels {missing}; expected {self.names}")

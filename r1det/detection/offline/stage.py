@@ -42,7 +42,7 @@ class OfflineStageConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "OfflineStageConfig":
+    def from_dict(cls, d: dict[str, Any]) -> OfflineStageConfig:
         rpn = dict(d["rpn"])
         rpn["anchor_sizes"] = tuple(tuple(s) for s in rpn["anchor_sizes"])
         rpn["aspect_ratios"] = tuple(rpn["aspect_ratios"])
@@ -81,7 +81,7 @@ class OfflineStage(nn.Module):
     def feature_dim(self) -> int:
         return self.config.roi.representation_size
 
-    def _image_list(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]]) -> ImageList:
+    def _image_list(self, trunk: OrderedDict[str, Tensor], image_sizes: list[tuple[int, int]]) -> ImageList:
         first = self.config.roi.featmap_names[0]
         fmap = trunk[first]
         stride = LEVELS[first][2]
@@ -90,7 +90,7 @@ class OfflineStage(nn.Module):
         shape = (fmap.shape[0], 3, fmap.shape[-2] * stride, fmap.shape[-1] * stride)
         return ImageList(torch.zeros((), dtype=fmap.dtype, device=fmap.device).expand(shape), list(image_sizes))
 
-    def _check(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]]) -> None:
+    def _check(self, trunk: OrderedDict[str, Tensor], image_sizes: list[tuple[int, int]]) -> None:
         missing = [n for n in self.config.roi.featmap_names if n not in trunk]
         if missing:
             raise ValueError(f"trunk features are missing levels {missing}")
@@ -98,7 +98,7 @@ class OfflineStage(nn.Module):
         if len(image_sizes) != batch:
             raise ValueError(f"got {len(image_sizes)} image sizes for a batch of {batch} feature maps")
 
-    def forward(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]],
+    def forward(self, trunk: OrderedDict[str, Tensor], image_sizes: list[tuple[int, int]],
                 targets: list[dict[str, Tensor]]) -> dict[str, Tensor]:
         """Training losses.
 
@@ -117,8 +117,8 @@ class OfflineStage(nn.Module):
         _, head_losses = self.roi_heads(feats, proposals, images.image_sizes, targets)
         return {**rpn_losses, **head_losses}
 
-    def propose(self, trunk: "OrderedDict[str, Tensor]", image_sizes: list[tuple[int, int]]
-                ) -> tuple["OrderedDict[str, Tensor]", list[Tensor]]:
+    def propose(self, trunk: OrderedDict[str, Tensor], image_sizes: list[tuple[int, int]]
+                ) -> tuple[OrderedDict[str, Tensor], list[Tensor]]:
         """Neck features and proposals (eval; call under no_grad).
 
         Returns:
@@ -131,7 +131,7 @@ class OfflineStage(nn.Module):
         proposals, _ = self.rpn(images, feats)
         return feats, proposals
 
-    def roi_features(self, feats: "OrderedDict[str, Tensor]", proposals: list[Tensor],
+    def roi_features(self, feats: OrderedDict[str, Tensor], proposals: list[Tensor],
                      image_sizes: list[tuple[int, int]], head: nn.Module | None = None) -> list[Tensor]:
         """fc7 features per image: list of Tensor[R_i, feature_dim] for proposals[i] Tensor[R_i, 4].
 

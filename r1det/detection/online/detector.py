@@ -22,15 +22,15 @@ import numpy as np
 import torch
 from torchvision.ops import batched_nms, box_iou
 
+from r1det.detection.offline.extractor_protocol import ProposalFeatures
 from r1det.detection.online.box_refiner import BoxRefiner
 from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.online.dataset import DetectionDataset, Frame
-from r1det.detection.offline.extractor_protocol import ProposalFeatures
 from r1det.detection.online.falkon import Falkon, GaussianKernel
 from r1det.detection.online.minibootstrap import Minibootstrap
+from r1det.detection.online.stacked_scorer import StackedScorer
 from r1det.detection.precision import resolve_dtype
 from r1det.detection.serialization import atomic_save, load_checked
-from r1det.detection.online.stacked_scorer import StackedScorer
 
 __all__ = ["DetectionResult", "ClassReport", "OnlineDetector", "MODEL_VERSION", "DATASET_VERSION"]
 

@@ -124,7 +124,7 @@ class TrunkCache:
     labels: N lists of instance names; sources: N scene kinds; scenes: N scene indices.
     """
 
-    levels: "OrderedDict[str, Tensor]"
+    levels: OrderedDict[str, Tensor]
     image_sizes: list[tuple[int, int]]
     boxes: list[Tensor]
     labels: list[list[str]]
@@ -139,7 +139,7 @@ class TrunkCache:
         """Distinct (source, scene) pairs."""
         return len(set(zip(self.sources, self.scenes)))
 
-    def batch(self, indices: list[int]) -> tuple["OrderedDict[str, Tensor]", list[tuple[int, int]]]:
+    def batch(self, indices: list[int]) -> tuple[OrderedDict[str, Tensor], list[tuple[int, int]]]:
         """Float32 trunk features {level: Tensor[B, C, h, w]} and sizes of the frames ``indices``."""
         idx = torch.as_tensor(indices, dtype=torch.long)
         return (OrderedDict((k, v.index_select(0, idx).float()) for k, v in self.levels.items()),
@@ -152,7 +152,7 @@ class TrunkCache:
         atomic_write_bytes(Path(path), buf.getvalue())
 
     @classmethod
-    def load(cls, path: Path) -> "TrunkCache":
+    def load(cls, path: Path) -> TrunkCache:
         d = torch.load(Path(path), map_location="cpu", weights_only=True)
         return cls(OrderedDict(d["levels"]), [tuple(s) for s in d["image_sizes"]], d["boxes"], d["labels"],
                    d["sources"], [int(s) for s in d["scenes"]])

@@ -28,7 +28,7 @@ class RecallResult:
         """hits / total; NaN when there is no ground truth."""
         return self.hits / self.total if self.total else float("nan")
 
-    def __add__(self, other: "RecallResult") -> "RecallResult":
+    def __add__(self, other: RecallResult) -> RecallResult:
         return RecallResult(self.hits + other.hits, self.total + other.total)
 
 

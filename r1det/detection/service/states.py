@@ -45,7 +45,7 @@ class DetectorSpec:
     unmet: dict[str, str]
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "DetectorSpec":
+    def from_dict(cls, data: dict[str, Any]) -> DetectorSpec:
         machine = MachineSpec.from_dict(data)
         states = data["states"]
         report = {name: str(s.get("report", "")) for name, s in states.items()}
@@ -70,7 +70,7 @@ class DetectorSpec:
         return cls(machine, report, flags["scores"], flags["offers"], unmet)
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> "DetectorSpec":
+    def load(cls, path: str | Path | None = None) -> DetectorSpec:
         """Read ``path`` (default: the shipped ``fsm/detector.toml``)."""
         return cls.from_dict(load_toml(path, "fsm", "detector.toml"))
 

@@ -14,11 +14,16 @@ from r1det.detection.offline.extractor import FeatureExtractor
 from r1det.detection.offline.stage import OfflineStage
 from r1det.detection.offline.weights import load_stage
 from r1det.detection.pretrain.config import PretrainConfig
+from r1det.detection.pretrain.data import (
+    TrunkCache,
+    build_cache,
+    keep_valid_boxes,
+    synthetic_class_names,
+    synthetic_frames,
+)
 from r1det.detection.pretrain.loop import make_targets, train_stage
-from r1det.detection.pretrain.train import main
-from r1det.detection.pretrain.data import (TrunkCache, build_cache, keep_valid_boxes, synthetic_class_names,
-                                           synthetic_frames)
 from r1det.detection.pretrain.recall import RecallResult, proposal_recall
+from r1det.detection.pretrain.train import main
 
 torch.set_num_threads(2)
 
