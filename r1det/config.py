@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import types
 import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 def parse_value(text: str) -> Any:
@@ -81,7 +85,7 @@ def _accepts_text(hint: Any) -> bool:
     if hint is str or hint is Any:
         return True
     return any(_accepts_text(a) for a in typing.get_args(hint)
-               if typing.get_origin(hint) is typing.Union or str(typing.get_origin(hint)) == "<class 'types.UnionType'>")
+               if typing.get_origin(hint) in (typing.Union, types.UnionType))
 
 
 def replace_setting(cfg: T, name: str, value: Any, settable: Sequence[str] | None = None) -> T:
@@ -91,7 +95,7 @@ def replace_setting(cfg: T, name: str, value: Any, settable: Sequence[str] | Non
     TOML value unless the field is a string). ``settable``: the fields that may change at run time (None:
     all). Raises :class:`SettingError` naming the parameter and what is accepted.
     """
-    fields = [f.name for f in dataclasses.fields(cfg) if f.init]  # type: ignore[arg-type]
+    fields = [f.name for f in dataclasses.fields(cfg) if f.init]
     allowed = fields if settable is None else [f for f in settable if f in fields]
     if name not in fields:
         raise SettingError(f"unknown parameter {name!r}; settable: {', '.join(allowed) or 'none'}")
@@ -102,7 +106,7 @@ def replace_setting(cfg: T, name: str, value: Any, settable: Sequence[str] | Non
     if isinstance(value, str) and not _accepts_text(hint):
         value = parse_value(value)
     try:
-        return dataclasses.replace(cfg, **{name: _coerce(name, hint, value)})  # type: ignore[type-var]
+        return dataclasses.replace(cfg, **{name: _coerce(name, hint, value)})
     except (ValueError, TypeError) as e:
         raise SettingError(f"{name}: {str(e).removeprefix(f'setting {name!r} ')}") from None
 

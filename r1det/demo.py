@@ -94,6 +94,7 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float) -> int:
     try:
         launcher.start()
         node = launcher.node
+        assert node is not None  # start() joined the bus
         sim = node.rpc_client("/sim/rpc", timeout=30)
         manager = node.rpc_client("/manager/rpc", timeout=30)
         detector = node.rpc_client("/detection/rpc", timeout=30)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import cv2
 import numpy as np
@@ -19,7 +20,7 @@ def draw_labelled_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[f
     scale = max(0.3, out.shape[0] / 600)
     per_box = len(colors) > 0 and not isinstance(colors[0], (int, np.integer))
     for i, (box, text) in enumerate(zip(boxes, texts)):
-        color = tuple(int(c) for c in (colors[i] if per_box else colors))
+        color = tuple(int(c) for c in cast(Color, colors[i] if per_box else colors))
         x1, y1, x2, y2 = (int(round(float(v))) for v in box)
         cv2.rectangle(out, (x1, y1), (x2 - 1, y2 - 1), color, 1)
         (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
@@ -39,5 +40,6 @@ def caption_bar(img: np.ndarray, text: str) -> np.ndarray:
 def class_color(name: str) -> Color:
     """A stable, saturated RGB colour for a class name."""
     hue = (sum(ord(c) * 31 ** i for i, c in enumerate(name)) % 180)
-    hsv = np.uint8([[[hue, 200, 255]]])
-    return tuple(int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])
+    hsv = np.array([[[hue, 200, 255]]], np.uint8)
+    r, g, b = (int(v) for v in cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0])
+    return r, g, b

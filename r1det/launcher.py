@@ -20,10 +20,11 @@ connections between their ports::
 Before it starts anything, the launcher checks the manifest against the modules' port tables
 (:meth:`r1det.module.Module.ports`, built from each module's config): every connection must go from an
 output port to an input port of a module of the manifest, carrying the same message type; each problem is
-reported with the manifest line it is on (:func:`check_manifest`). Then it starts the router if none answers, starts each module as its own process, waits until
-each module's RPC port is alive (the runtime declares it last), makes the connections, prints a status
-table, restarts modules that die when their manifest says so (re-making the connections), and on
-Ctrl-C stops everything: SIGTERM, then SIGKILL for anything still alive after 3 s.
+reported with the manifest line it is on (:func:`check_manifest`). Then it starts the router if none
+answers, starts each module as its own process, waits until each module's RPC port is alive (the runtime
+declares it last), makes the connections, prints a status table, restarts modules that die when their
+manifest says so (re-making the connections), and on Ctrl-C stops everything: SIGTERM, then SIGKILL for
+anything still alive after 3 s.
 """
 from __future__ import annotations
 
@@ -129,7 +130,8 @@ def load_manifest(path: str | Path) -> Manifest:
         unknown = set(m) - {"kind", "name", "config", "restart"}
         if unknown:
             raise ValueError(f"{p}: module #{i} has unknown keys {sorted(unknown)}")
-        mods.append(ModuleSpec(m["kind"], m.get("name", m["kind"]), dict(m.get("config", {})), bool(m.get("restart", False))))
+        mods.append(ModuleSpec(m["kind"], m.get("name", m["kind"]), dict(m.get("config", {})),
+                               bool(m.get("restart", False))))
     names = [m.name for m in mods]
     if len(set(names)) != len(names):
         raise ValueError(f"{p}: module names must be unique, got {names}")
@@ -287,7 +289,8 @@ class Launcher:
                     del pending[port]
                 elif child.proc is not None and child.proc.poll() is not None:
                     child.state = f"exited({child.proc.returncode})"
-                    raise RuntimeError(f"module {child.spec.name} exited with code {child.proc.returncode} while starting")
+                    raise RuntimeError(f"module {child.spec.name} exited with code {child.proc.returncode} "
+                                       "while starting")
             if pending and time.monotonic() > deadline:
                 raise RuntimeError(f"modules not alive after {self.start_timeout:g} s: "
                                    f"{', '.join(c.spec.name for c in pending.values())}")

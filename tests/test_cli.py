@@ -53,7 +53,7 @@ for path in json.loads(sys.argv[1]):
         out[" ".join(path + [flag])] = {"code": code, "stdout": stdout.getvalue(), "stderr": stderr.getvalue(),
                                        "heavy": [m for m in %r if m in sys.modules]}
 print(json.dumps(out))
-""" % (HEAVY,)
+""" % (HEAVY,)  # noqa: UP031 - the template is Python code full of braces
 
 
 def r1det(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess:

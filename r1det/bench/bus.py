@@ -45,7 +45,8 @@ def _free_port() -> int:
 
 
 def _small_detections() -> Detections:
-    return Detections(image_seq=0, boxes=[[10, 20, 30, 40]], scores=[0.9], labels=["mug"], classes=["mug"])
+    return Detections(image_seq=0, boxes=np.array([[10, 20, 30, 40]], np.float32), scores=np.array([0.9], np.float32),
+                      labels=["mug"], classes=["mug"])
 
 
 # ------------------------------------------------------------------ remote side
@@ -57,12 +58,17 @@ def remote(bus: BusConfig) -> None:
     raw_small = s.declare_publisher(f"{RAW}/small", congestion_control=zenoh.CongestionControl.BLOCK, express=True)
     r1_img = node.out_port("/bench/img:o", Image, strict=True)
     r1_small = node.out_port("/bench/small:o", Detections, strict=True)
-    raw_q = s.declare_queryable(f"{RAW}/rpc", lambda q: q.reply(q.key_expr, b"ok " + q.payload.to_bytes()))
+
+    def echo(q: zenoh.Query) -> None:
+        assert q.payload is not None  # the bench's queries carry a payload
+        q.reply(q.key_expr, b"ok " + q.payload.to_bytes())
+    raw_q = s.declare_queryable(f"{RAW}/rpc", echo)
     node.rpc_server("/bench/rpc", lambda line: "ok " + line)
     frame = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
     done = threading.Event()
 
     def control(query: zenoh.Query) -> None:
+        assert query.payload is not None  # every control query names a command
         cmd, _, arg = query.payload.to_string().partition(" ")
         n = int(arg or 0)
         if cmd == "raw_images":
@@ -160,6 +166,7 @@ class _Bench:
         for i in range(n):
             t0 = time.perf_counter()
             for r in self.s.get(f"{RAW}/rpc", payload=f"ping {i}", timeout=5):
+                assert r.ok is not None  # the echo server answers ok
                 _ = r.ok.payload.to_bytes()
             out.append(time.perf_counter() - t0)
         return out
@@ -194,7 +201,7 @@ def run(images: int = 2000, small: int = 1000, image_latency: int = 120, rpc: in
                 break
             except OSError:
                 if time.monotonic() > deadline:
-                    raise RuntimeError("router did not start")
+                    raise RuntimeError("router did not start") from None
                 time.sleep(0.05)
         remote_proc = subprocess.Popen([sys.executable, "-m", "r1det.bench.bus", "--role", "remote",
                                         "--connect", endpoint])
@@ -203,7 +210,8 @@ def run(images: int = 2000, small: int = 1000, image_latency: int = 120, rpc: in
         while not any(r.ok for r in b.s.get(f"{RAW}/ctl", payload="noop", timeout=1)):
             if time.monotonic() > deadline:
                 raise RuntimeError("remote did not start")
-        res: dict = {"machine": {"cpus": __import__("os").cpu_count()}, "topology": "2 clients via 1 router, loopback TCP"}
+        res: dict = {"machine": {"cpus": __import__("os").cpu_count()},
+                     "topology": "2 clients via 1 router, loopback TCP"}
         progress(f"[1/4] image throughput: {images} × 640x480 RGB, raw zenoh then r1det ports")
         raw_t = b._raw_collect(f"{RAW}/img", images, "raw_images", stamp=False)
         r1_t = b._r1_collect("/bench/img:o", Image, images, "r1_images", stamp=False)
@@ -246,10 +254,14 @@ def format_table(res: dict) -> str:
     rows = [
         ("measure", "raw zenoh", "r1det", "r1det/raw"),
         ("640x480 RGB images/s", f"{ips['raw']:.0f}", f"{ips['r1det']:.0f}", f"{res['ratio_images']:.2f}"),
-        ("small msg latency p50 (ms)", f"{sl['raw_p50']:.3f}", f"{sl['r1det_p50']:.3f}", f"{sl['r1det_p50'] / sl['raw_p50']:.2f}"),
-        ("small msg latency p99 (ms)", f"{sl['raw_p99']:.3f}", f"{sl['r1det_p99']:.3f}", f"{sl['r1det_p99'] / sl['raw_p99']:.2f}"),
-        ("image latency p50 (ms)", f"{il['raw_p50']:.3f}", f"{il['r1det_p50']:.3f}", f"{il['r1det_p50'] / il['raw_p50']:.2f}"),
-        ("RPC round trip p50 (ms)", f"{rpc['raw_p50']:.3f}", f"{rpc['r1det_p50']:.3f}", f"{rpc['r1det_p50'] / rpc['raw_p50']:.2f}"),
+        ("small msg latency p50 (ms)", f"{sl['raw_p50']:.3f}", f"{sl['r1det_p50']:.3f}",
+         f"{sl['r1det_p50'] / sl['raw_p50']:.2f}"),
+        ("small msg latency p99 (ms)", f"{sl['raw_p99']:.3f}", f"{sl['r1det_p99']:.3f}",
+         f"{sl['r1det_p99'] / sl['raw_p99']:.2f}"),
+        ("image latency p50 (ms)", f"{il['raw_p50']:.3f}", f"{il['r1det_p50']:.3f}",
+         f"{il['r1det_p50'] / il['raw_p50']:.2f}"),
+        ("RPC round trip p50 (ms)", f"{rpc['raw_p50']:.3f}", f"{rpc['r1det_p50']:.3f}",
+         f"{rpc['r1det_p50'] / rpc['raw_p50']:.2f}"),
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.rjust(w) if j else c.ljust(w) for j, (c, w) in enumerate(zip(r, widths))) for r in rows]

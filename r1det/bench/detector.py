@@ -32,7 +32,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -135,7 +135,7 @@ def render_frames(config: DetectorBenchConfig) -> BenchFrames:
     with Simulator(SimConfig(width=320, height=240, seed=config.seed)) as sim:
         objects = sim.catalog.test[: config.n_objects]
         names = [o.name for o in objects]
-        groups = tuple(sorted({int(o.group) for o in objects}))
+        groups = tuple(sorted({int(cast(int, o.group)) for o in objects}))  # test objects have a group
         train = handheld_frames(sim, names, HandheldSpec(config.train_frames, MOTIONS, train_seed(config),
                                                          config.steps_between), "render train (hand-held)")
         heldout = handheld_frames(sim, names, HandheldSpec(config.heldout_frames, MOTIONS, heldout_seed(config),

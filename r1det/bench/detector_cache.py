@@ -46,14 +46,16 @@ class CachedExtractor:
     def __len__(self) -> int:
         return len(self._store)
 
-    def _lookup(self, image: np.ndarray, mode: str, boxes: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor] | None:
+    def _lookup(self, image: np.ndarray, mode: str,
+                boxes: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor] | None:
         entry = self._store.get(id(image))
         if entry is None or entry[0] is not image or entry[1] != mode:
             return None
         cached_boxes = entry[2]
         if (boxes is None) != (cached_boxes is None):
             return None
-        if boxes is not None and not (boxes.shape == cached_boxes.shape and torch.equal(boxes.float(), cached_boxes)):
+        if (boxes is not None and cached_boxes is not None
+                and not (boxes.shape == cached_boxes.shape and torch.equal(boxes.float(), cached_boxes))):
             return None
         return entry[3], entry[4]
 

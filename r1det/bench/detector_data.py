@@ -96,7 +96,8 @@ def _head_frame(sim, source: str, scene: int, only: str | None = None) -> Labell
     return LabelledFrame(np.ascontiguousarray(cam.rgb), boxes, labels, source, scene)
 
 
-def handheld_frames(sim, objects: Sequence[str], spec: HandheldSpec, desc: str = "render hand-held") -> list[LabelledFrame]:
+def handheld_frames(sim, objects: Sequence[str], spec: HandheldSpec,
+                    desc: str = "render hand-held") -> list[LabelledFrame]:
     """Hand-held frames of each object, its GT box only.
 
     Args:

@@ -115,12 +115,14 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(n_rep):
         dets = detector.predict(test_img)
     predict_s = (time.perf_counter() - t0) / n_rep
-    print(f"{'class':<10}{'train (s)':>10}{'learn min':>10}{'learn med':>10}{'pos':>6}{'neg':>7}{'cache':>7}{'batches':>8}{'rls':>6}")
+    print(f"{'class':<10}{'train (s)':>10}{'learn min':>10}{'learn med':>10}{'pos':>6}{'neg':>7}{'cache':>7}"
+          f"{'batches':>8}{'rls':>6}")
     for r in rows:
         print(f"{r['class']:<10}{r['train_s']:>10.2f}{r['learn_min_s']:>10.2f}{r['learn_median_s']:>10.2f}{r['positives']:>6}"
               f"{r['negatives']:>7}{r['final_cache']:>7}{r['batches']:>8}{r['regression_samples']:>6}")
     print("train = extraction by the fixture + caching + learning; learn = retrain from the cached dataset")
-    print(f"predict one image ({args.proposals} proposals, {args.classes} classes): {predict_s * 1000:.0f} ms, {len(dets)} detections")
+    print(f"predict one image ({args.proposals} proposals, {args.classes} classes): {predict_s * 1000:.0f} ms, "
+          f"{len(dets)} detections")
     result = {"frames": args.frames, "proposals": args.proposals, "dim": args.dim, "threads": args.threads,
               "noise": args.noise, "load_average_1min": os.getloadavg()[0],
               "classes": rows, "predict_s": predict_s}

@@ -22,7 +22,8 @@ from r1det.bus.seqjoin import SeqJoin
 
 __all__ = [
     "BusConfig", "load_bus_config", "Node", "BusError", "InPort", "OutPort", "PortStats", "RpcServer",
-    "RpcClient", "RpcError", "RpcFailed", "RpcReply", "parse_reply", "list_ports", "find_port", "connect", "disconnect", "admin", "Message", "Image",
+    "RpcClient", "RpcError", "RpcFailed", "RpcReply", "parse_reply", "list_ports", "find_port", "connect",
+    "disconnect", "admin", "Message", "Image",
     "Detections", "GroundTruth", "Joints", "AnnotationRequest", "Annotation", "Bottle", "DecodeError",
     "encode", "decode", "message_type", "SeqJoin",
 ]

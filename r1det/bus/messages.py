@@ -21,7 +21,7 @@ import numbers
 import struct
 import time
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar, overload
 
 import msgpack
 import numpy as np
@@ -37,6 +37,9 @@ def _now() -> float:
     return time.time()
 
 
+#: a message class, for the functions that return an instance of the class they are given
+M = TypeVar("M", bound="Message")
+
 # ---------------------------------------------------------------- array helpers
 
 class _Buffer:
@@ -46,7 +49,7 @@ class _Buffer:
 
     def __init__(self, a: np.ndarray) -> None:
         self.shape = list(a.shape)
-        self.view = memoryview(a).cast("B") if a.size else memoryview(b"")
+        self.view = a.data.cast("B") if a.size else memoryview(b"")  # a.data: memoryview(a)
 
 
 def _pack_array(a: np.ndarray, dtype: str) -> _Buffer:
@@ -83,7 +86,7 @@ def _check_boxes(b: np.ndarray, what: str) -> None:
 
 def _image_size(width: Any, height: Any, what: str) -> tuple[int, int]:
     """An image size in pixels as two ints: both positive, or both 0 (unknown); raises ValueError."""
-    ok = all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 0 for v in (width, height))
+    ok = all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and int(v) >= 0 for v in (width, height))
     if not ok or (width == 0) != (height == 0):
         raise ValueError(f"{what}: width and height must be integers, both > 0 or both 0 (unknown), "
                          f"got {width!r} x {height!r}")
@@ -476,6 +479,10 @@ def _encode_map(msg: Message) -> dict[str, Any]:
     return body
 
 
+@overload
+def _decode_map(d: Any, expected: type[M]) -> M: ...
+@overload
+def _decode_map(d: Any, expected: None) -> Message: ...
 def _decode_map(d: Any, expected: type[Message] | None) -> Message:
     if not isinstance(d, dict):
         raise DecodeError("payload is not a msgpack map")
@@ -528,6 +535,10 @@ def encode(msg: Message) -> bytes:
     return b"".join([_HEADER.pack(len(packed)), packed, *buffers])
 
 
+@overload
+def decode(payload: bytes, expected: type[M], max_size: int = ...) -> M: ...
+@overload
+def decode(payload: bytes, expected: None = None, max_size: int = ...) -> Message: ...
 def decode(payload: bytes, expected: type[Message] | None = None, max_size: int = 64 * 1024 * 1024) -> Message:
     """Parse and validate a payload; raise DecodeError for anything not a valid ``expected``."""
     if len(payload) > max_size:
@@ -550,7 +561,8 @@ def decode(payload: bytes, expected: type[Message] | None = None, max_size: int 
         raise DecodeError("missing or bad buffer table")
     offset = _HEADER.size + n
     if offset + sum(lengths) != len(payload):
-        raise DecodeError(f"buffers of {sum(lengths)} bytes do not fill the {len(payload) - offset} bytes after the header")
+        raise DecodeError(f"buffers of {sum(lengths)} bytes do not fill the {len(payload) - offset} bytes "
+                          "after the header")
     buffers = []
     for length in lengths:
         buffers.append(view[offset:offset + length])

@@ -21,7 +21,7 @@ import zenoh
 
 from r1det.bus import names
 from r1det.bus.config import BusConfig, load_bus_config
-from r1det.bus.messages import Message
+from r1det.bus.messages import M, Message
 from r1det.bus.ports import InPort, OutPort
 from r1det.bus.rpc import RpcClient, RpcServer
 
@@ -61,9 +61,9 @@ class Node:
     def out_port(self, name: str, msg_type: type[Message], strict: bool = False) -> OutPort:
         return self._keep(OutPort(self, name, msg_type, strict=strict))
 
-    def in_port(self, name: str, msg_type: type[Message], strict: bool = False,
+    def in_port(self, name: str, msg_type: type[M], strict: bool = False,
                 connect: list[str] | tuple[str, ...] = (), queue_size: int = 1024,
-                callback: Callable[[Message], None] | None = None) -> InPort:
+                callback: Callable[[M], None] | None = None) -> InPort[M]:
         if callback is not None:
             callback = self._serialised(callback)
         port = self._keep(InPort(self, name, msg_type, strict=strict, queue_size=queue_size, callback=callback))

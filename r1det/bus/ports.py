@@ -23,12 +23,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Generic
 
 import zenoh
 
 from r1det.bus import names
-from r1det.bus.messages import Annotation, AnnotationRequest, DecodeError, Image, Message, decode, encode
+from r1det.bus.messages import Annotation, AnnotationRequest, DecodeError, Image, M, Message, decode, encode
 
 if TYPE_CHECKING:  # node.py imports this module
     from r1det.bus.node import Node
@@ -121,7 +121,7 @@ class OutPort(_Port):
 
     def has_readers(self) -> bool:
         """Whether any input port is connected to this one right now."""
-        return bool(self._pub.matching_status.matching)
+        return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]  # zenoh's stub says bool
 
     def info(self) -> dict:
         return {**super().info(), "readers": self.has_readers()}
@@ -132,7 +132,7 @@ class OutPort(_Port):
         super().close()
 
 
-class InPort(_Port):
+class InPort(_Port, Generic[M]):
     """Receives messages of one type from the output ports it is connected to.
 
     Args:
@@ -143,9 +143,10 @@ class InPort(_Port):
     """
 
     kind = "in"
+    msg_type: type[M]
 
-    def __init__(self, node: Node, name: str, msg_type: type[Message], strict: bool = False,
-                 queue_size: int = 1024, callback: Callable[[Message], None] | None = None) -> None:
+    def __init__(self, node: Node, name: str, msg_type: type[M], strict: bool = False,
+                 queue_size: int = 1024, callback: Callable[[M], None] | None = None) -> None:
         super().__init__(node, name, msg_type)
         self.strict = strict
         # latest-only: a one-slot deque under a condition; strict: a C-level SimpleQueue, whose put/get
@@ -242,7 +243,7 @@ class InPort(_Port):
             self._buf.append(sample)
             self._cond.notify_all()
 
-    def _decode(self, sample: zenoh.Sample) -> Message | None:
+    def _decode(self, sample: zenoh.Sample) -> M | None:
         payload = sample.payload
         limit = self.node.config.max_payload
         try:
@@ -253,7 +254,7 @@ class InPort(_Port):
         self.stats.received += 1
         return msg
 
-    def read(self, timeout: float | None = None) -> Message | None:
+    def read(self, timeout: float | None = None) -> M | None:
         """The next valid message (latest-only: the newest unread one), waiting up to ``timeout``
         seconds (``None``: forever, ``0``: do not wait). Returns None on timeout or when the port
         closes. Invalid payloads met on the way are dropped and counted."""
@@ -299,6 +300,8 @@ class InPort(_Port):
             return self._queue.qsize() if self.strict else len(self._buf)
 
     def _callback_loop(self) -> None:
+        callback = self._callback
+        assert callback is not None  # the loop runs only when a callback was given
         while True:
             msg = self.read(timeout=0.2)
             if msg is None:
@@ -306,7 +309,7 @@ class InPort(_Port):
                     return
                 continue
             try:
-                self._callback(msg)
+                callback(msg)
             except Exception:
                 log.exception("%s: callback failed", self.name)
 

@@ -1,9 +1,9 @@
 """Text RPC ports, as YARP's ``rpc`` ports: a command line in, one reply line out.
 
 Replies are ``ok``, ``ok <text>`` (``ok <JSON>`` for ``status`` and ``get``) or ``fail <reason>``;
-:func:`parse_reply` (or :meth:`RpcClient.request`) splits one into an :class:`RpcReply`. The server answers on its own thread
-(never on a Zenoh thread), one request at a time, so handlers may take seconds. A client calling a port
-that no process serves gets :class:`RpcError` at once (no hang); a server that does not answer within
+:func:`parse_reply` (or :meth:`RpcClient.request`) splits one into an :class:`RpcReply`. The server answers
+on its own thread (never on a Zenoh thread), one request at a time, so handlers may take seconds. A client
+calling a port that no process serves gets :class:`RpcError` at once (no hang); a server that does not answer within
 the timeout gives :class:`RpcError` after it.
 """
 from __future__ import annotations
@@ -139,6 +139,7 @@ class RpcClient:
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_string()
+            assert reply.err is not None  # a reply is ok or err
             raise RpcError(f"{self.name}: error reply {reply.err.payload.to_string()!r}")
         if time.monotonic() - t0 < 0.8 * timeout:
             raise RpcError(f"no RPC port {self.name} on the bus (namespace {self.node.namespace!r}); "

@@ -75,7 +75,9 @@ def load_checked(path: str | os.PathLike[str], kind: str, version: int) -> dict[
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError, AttributeError, TypeError) as exc:
         raise ValueError(f"{path} is not a readable {kind} file (corrupted or not written by r1det): {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format") != kind:
-        raise ValueError(f"{path} is not a {kind} file (format {payload.get('format') if isinstance(payload, dict) else type(payload).__name__!r})")
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{path} is not a {kind} file (format {found!r})")
     if payload.get("version") != version:
-        raise ValueError(f"{path} has {kind} format version {payload.get('version')!r}; this r1det reads version {version}")
+        raise ValueError(f"{path} has {kind} format version {payload.get('version')!r}; "
+                         f"this r1det reads version {version}")
     return payload

@@ -48,7 +48,8 @@ def voc_ap11(recall: np.ndarray, precision: np.ndarray) -> float:
     recall = np.asarray(recall, dtype=np.float64).ravel()
     precision = np.asarray(precision, dtype=np.float64).ravel()
     if recall.shape != precision.shape:
-        raise ValueError(f"recall and precision are expected to have the same length, got {recall.shape} and {precision.shape}")
+        raise ValueError("recall and precision are expected to have the same length, "
+                         f"got {recall.shape} and {precision.shape}")
     total = 0.0
     for t in RECALL_THRESHOLDS:
         above = precision[recall >= t]
@@ -61,12 +62,13 @@ def _as_boxes(x: Any, what: str) -> np.ndarray:
     if arr.size == 0:
         return np.zeros((0, 4))
     if arr.ndim != 2 or arr.shape[1] != 4 or not np.isfinite(arr).all():
-        raise ValueError(f"{what} boxes are expected to be a finite array [N, 4] (x1, y1, x2, y2), got shape {arr.shape}")
+        raise ValueError(f"{what} boxes are expected to be a finite array [N, 4] (x1, y1, x2, y2), "
+                         f"got shape {arr.shape}")
     return arr
 
 
 def _as_vector(x: Any, n: int, what: str, dtype: type) -> np.ndarray:
-    arr = np.asarray(x.detach().cpu() if hasattr(x, "detach") else x, dtype=dtype).ravel()
+    arr: np.ndarray = np.asarray(x.detach().cpu() if hasattr(x, "detach") else x, dtype=dtype).ravel()
     if arr.shape[0] != n:
         raise ValueError(f"{what} is expected to have {n} entries (one per box), got {arr.shape[0]}")
     return arr
@@ -75,7 +77,8 @@ def _as_vector(x: Any, n: int, what: str, dtype: type) -> np.ndarray:
 def _check_lengths(detections: Sequence[Any], ground_truth: Sequence[Any]) -> None:
     if len(detections) != len(ground_truth):
         raise ValueError(
-            f"detections and ground_truth are expected to have one entry per image, got {len(detections)} and {len(ground_truth)}"
+            "detections and ground_truth are expected to have one entry per image, "
+            f"got {len(detections)} and {len(ground_truth)}"
         )
 
 
@@ -101,7 +104,8 @@ def evaluate_detections(
         g_labels = list(gt[1])
         if len(g_labels) != g_boxes.shape[0]:
             raise ValueError(f"ground truth of image {i}: {g_boxes.shape[0]} boxes but {len(g_labels)} labels")
-        diff = _as_vector(gt[2], g_boxes.shape[0], f"difficult of image {i}", bool) if len(gt) > 2 else np.zeros(g_boxes.shape[0], bool)
+        diff = (_as_vector(gt[2], g_boxes.shape[0], f"difficult of image {i}", bool) if len(gt) > 2
+                else np.zeros(g_boxes.shape[0], bool))
         d_boxes = _as_boxes(det[0], f"detection of image {i}")
         d_scores = _as_vector(det[1], d_boxes.shape[0], f"scores of image {i}", np.float64)
         d_labels = list(det[2])
@@ -115,7 +119,8 @@ def evaluate_detections(
             n_gt[label] = n_gt.get(label, 0) + int(not d)
     classes = [c for c, n in n_gt.items() if n > 0]
     ap = {c: _class_ap(c, dets, gts, iou_threshold, n_gt[c]) for c in classes}
-    return VocResult(map=float(np.mean(list(ap.values()))) if ap else 0.0, ap_per_class=ap, n_gt={c: n_gt[c] for c in classes})
+    return VocResult(map=float(np.mean(list(ap.values()))) if ap else 0.0, ap_per_class=ap,
+                     n_gt={c: n_gt[c] for c in classes})
 
 
 def _class_ap(cls: Hashable, dets: list, gts: list, iou_threshold: float, n_pos: int) -> float:

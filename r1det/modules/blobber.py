@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bus import Detections, Image
+from r1det.bus import Detections, Image, InPort, OutPort
 from r1det.config import config_to_dict, library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.blob import BlobConfig, closest_blob
@@ -32,6 +32,10 @@ class BlobberConfig(ModuleConfig, BlobConfig):
 class BlobberModule(Module):
     kind = "blobber"
     Config = BlobberConfig
+    config: BlobberConfig
+    # the ports of ports(), opened as attributes by the runtime
+    depth_in: InPort[Image]
+    roi_out: OutPort
     SETTINGS = tuple(f.name for f in dataclasses.fields(BlobConfig))  # every blob parameter, live
 
     @classmethod
@@ -57,7 +61,7 @@ class BlobberModule(Module):
             return
         self.blobs += 1
         self.roi_out.write(Detections(seq=msg.seq, stamp=msg.stamp, image_seq=msg.seq,
-                                      boxes=np.asarray([blob.box], np.float32), scores=[1.0],
+                                      boxes=np.asarray([blob.box], np.float32), scores=np.ones(1, np.float32),
                                       labels=["blob"], classes=["blob"], width=msg.width, height=msg.height))
 
     def reconfigure(self, old: BlobberConfig, new: BlobberConfig) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from r1det.bus import Image
+from r1det.bus import Image, OutPort
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
 
@@ -104,6 +104,10 @@ def open_source(source: str, loop: bool):
 class CameraModule(Module):
     kind = "camera"
     Config = CameraConfig
+    config: CameraConfig
+    # the ports of ports(), opened as attributes by the runtime
+    rgb_out: OutPort
+    depth_out: OutPort
     COMMANDS = {"pause": "stop publishing", "resume": "publish again"}
     SETTINGS = ("rate",)
 

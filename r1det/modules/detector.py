@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bus import Annotation, Detections, Image
+from r1det.bus import Annotation, Detections, Image, InPort, OutPort
 from r1det.bus.config import data_home
 from r1det.config import library_config
 from r1det.detection.online.config import OnlineDetectorConfig
@@ -80,6 +80,15 @@ def draw_detections(rgb: np.ndarray, dets) -> np.ndarray:
 class DetectorModule(Module):
     kind = "detector"
     Config = DetectorModuleConfig
+    config: DetectorModuleConfig
+    # the ports of ports(), opened as attributes by the runtime
+    img_in: InPort[Image]
+    ann_in: InPort[Detections]
+    refine_in: InPort[Annotation]
+    dets_out: OutPort
+    drawn_out: OutPort
+    refine_img_out: OutPort
+    refine_pred_out: OutPort
     COMMANDS = DetectorService.COMMANDS
     SETTINGS = ("train_frames", "train_timeout", "score_threshold", "nms_iou", "max_detections", "autosave_dataset")
 
@@ -92,7 +101,8 @@ class DetectorModule(Module):
             PortSpec("ann_in", cfg.annotations, "in", Detections, strict=True, handler=cls._on_box,
                      doc="the automatic box of each frame (connect `/blobExtractor/roi:o`); used while teaching"),
             PortSpec("refine_in", cfg.refine_annotations, "in", Annotation, strict=True, handler=cls._on_annotation,
-                     doc="boxes and labels for a frame offered during refinement (by `image_seq`, or carrying the image)"),
+                     doc="boxes and labels for a frame offered during refinement "
+                         "(by `image_seq`, or carrying the image)"),
             PortSpec("dets_out", cfg.dets, "out", Detections,
                      doc="per scored frame: boxes, scores, labels, `image_seq` and the class list in `classes`; "
                          "one message without boxes (`image_seq` −1) whenever the classes change"),

@@ -21,8 +21,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from r1det.boxes import centre
-from r1det.bus import Detections, Joints
+from r1det.bus import Detections, InPort, Joints, OutPort
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
 from r1det.perception.gaze import GazeConfig, HeadPose, PoseHistory, pick_box, scan_pose, servo_target
@@ -62,6 +64,12 @@ class GazeModuleConfig(ModuleConfig, GazeConfig):
 class GazeModule(Module):
     kind = "gaze"
     Config = GazeModuleConfig
+    config: GazeModuleConfig
+    # the ports of ports(), opened as attributes by the runtime
+    blob_in: InPort[Detections]
+    dets_in: InPort[Detections]
+    joints_in: InPort[Joints]
+    cmd_out: OutPort
     COMMANDS = {
         "track-blob": "keep the closest blob (the hand-held object) at the image centre",
         "look <label>": "centre the most confident detection of <label>",
@@ -75,8 +83,10 @@ class GazeModule(Module):
 
     @classmethod
     def ports(cls, cfg: GazeModuleConfig) -> tuple[PortSpec, ...]:
-        return (PortSpec("blob_in", cfg.blob, "in", Detections, doc="the blobber's box (connect `/blobExtractor/roi:o`)"),
-                PortSpec("dets_in", cfg.dets, "in", Detections, doc="the detector's output (connect `/detection/dets:o`)"),
+        return (PortSpec("blob_in", cfg.blob, "in", Detections,
+                         doc="the blobber's box (connect `/blobExtractor/roi:o`)"),
+                PortSpec("dets_in", cfg.dets, "in", Detections,
+                         doc="the detector's output (connect `/detection/dets:o`)"),
                 PortSpec("joints_in", cfg.joints, "in", Joints, handler=cls.on_joints,
                          doc="the robot's state (connect `/r1sim/joints:o`): the head pose of each frame"),
                 PortSpec("cmd_out", cfg.cmd, "out", Joints,
@@ -118,7 +128,7 @@ class GazeModule(Module):
     def _servo(self, msg: Detections | None, source: str, label: str | None) -> None:
         now = time.monotonic()
         i = None if msg is None else pick_box(msg.boxes, msg.scores, msg.labels, label)
-        if i is not None:
+        if msg is not None and i is not None:
             pose = self.poses.pose_of(source, msg.image_seq)  # the pose of the box's frame
             if pose is not None:
                 self.last_seen, self.lost = now, False
@@ -150,7 +160,7 @@ class GazeModule(Module):
             # re-sent every period: the head port keeps only the latest target, and a late
             # connection (or a restarted simulator) still gets the current one
             cmd = self.target.as_joints()
-            self.cmd_out.write(Joints(names=list(cmd), positions=list(cmd.values())))
+            self.cmd_out.write(Joints(names=list(cmd), positions=np.array(list(cmd.values()))))
             self.commands_sent += 1
 
     # ------------------------------------------------------------ rpc

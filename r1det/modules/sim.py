@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bus import GroundTruth, Image, Joints, parse_reply
+from r1det.bus import GroundTruth, Image, InPort, Joints, OutPort, parse_reply
 from r1det.config import library_config
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
@@ -60,6 +60,12 @@ def parse_scene(words: list[Any]) -> tuple[str, tuple]:
 class SimModule(Module):
     kind = "sim"
     Config = SimModuleConfig
+    config: SimModuleConfig
+    # the ports of ports(), opened as attributes by the runtime
+    joints_out: OutPort
+    gt_out: OutPort
+    head_cmd: InPort[Joints]
+    torso_cmd: InPort[Joints]
     COMMANDS = {
         "scene handheld <object> [motion] [seed]": "a person shows <object> (motion: rotation2d rotation3d "
                                                    "scale translation mixed)",
@@ -83,7 +89,8 @@ class SimModule(Module):
                      doc="torso_heave (m), torso_roll/pitch/yaw, neck_pitch/yaw (rad)"),
             PortSpec("gt_out", f"{p}/gt:o", "out", GroundTruth,
                      doc="visible boxes, one message per camera per frame (evaluation and the simulated teacher only)"),
-            PortSpec("head_cmd", f"{p}/head/cmd:i", "in", Joints, doc="neck_pitch, neck_yaw targets, clamped to the limits"),
+            PortSpec("head_cmd", f"{p}/head/cmd:i", "in", Joints,
+                     doc="neck_pitch, neck_yaw targets, clamped to the limits"),
             PortSpec("torso_cmd", f"{p}/torso/cmd:i", "in", Joints, doc="torso_* targets, clamped to the limits"))
 
     def configure(self) -> None:
@@ -143,9 +150,10 @@ class SimModule(Module):
             self.gt_out.write(GroundTruth(
                 seq=seq, stamp=stamp, image_seq=seq, camera=cam,
                 boxes=np.asarray([g.box for g in cf.gt], np.float32).reshape(-1, 4),
-                labels=[g.label for g in cf.gt], visible_px=[g.visible_px for g in cf.gt]))
+                labels=[g.label for g in cf.gt], visible_px=np.array([g.visible_px for g in cf.gt], np.int32)))
         names = list(frame.joints)
-        self.joints_out.write(Joints(seq=seq, stamp=stamp, names=names, positions=[frame.joints[n] for n in names]))
+        self.joints_out.write(Joints(seq=seq, stamp=stamp, names=names,
+                                     positions=np.array([frame.joints[n] for n in names], np.float64)))
         self.frames += 1
         self._fps_n += 1
         if time.monotonic() - self._fps_t >= 1.0:

@@ -161,7 +161,7 @@ def closest_blob(depth: np.ndarray, cfg: BlobConfig = BlobConfig()) -> Blob | No
     if not window.any():
         return None
     d0 = float(np.percentile(d[window], cfg.near_percentile))
-    mask = (window & (d <= d0 + cfg.depth_margin)).astype(np.uint8)
+    mask: np.ndarray = (window & (d <= d0 + cfg.depth_margin)).astype(np.uint8)
     k = int(round(cfg.open_px * np.sqrt(scale)))
     if k > 1:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))

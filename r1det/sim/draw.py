@@ -9,7 +9,7 @@ import numpy as np
 from r1det.drawing import caption_bar as _caption
 from r1det.drawing import draw_labelled_boxes
 
-from .frame import CameraFrame, GtBox, SimFrame
+from .frame import GtBox, SimFrame
 
 
 def colorize_depth(depth: np.ndarray, near_m: float = 0.3, far_m: float = 2.5) -> np.ndarray:
@@ -35,7 +35,6 @@ def snapshot_mosaic(frame: SimFrame, title: str = "") -> np.ndarray:
     """
     rows = []
     for name, cam in frame.cameras.items():
-        cam: CameraFrame
         rgb = _caption(draw_boxes(cam.rgb, cam.gt), f"{name} RGB + ground truth ({len(cam.gt)} boxes)")
         dep = _caption(draw_boxes(colorize_depth(cam.depth), cam.gt), f"{name} depth 0.3-2.5 m")
         rows.append(np.concatenate([rgb, dep], 1))

@@ -32,6 +32,6 @@ def boxes_from_labels(label: np.ndarray, names: Sequence[str], min_visible_px: i
         mask = label == k
         rows = np.flatnonzero(mask.any(axis=1))
         cols = np.flatnonzero(mask.any(axis=0))
-        out.append(GtBox(label=names[k], box=(float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1)),
-                         visible_px=int(counts[k])))
+        box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))
+        out.append(GtBox(label=names[int(k)], box=box, visible_px=int(counts[k])))
     return sorted(out, key=lambda b: b.label)

@@ -23,7 +23,8 @@ def table(kind: str) -> str:
     """The markdown port table of module ``kind`` with its default config, and its run-time settings."""
     cls = load_module_class(kind)
     settable = ", ".join(f"`{name}`" for name in cls.SETTINGS) or "none"
-    return f"{markdown_table(cls.ports(cls.Config()))}\n\nSettings that `set <param> <value>` may change at run time: {settable}."
+    return (f"{markdown_table(cls.ports(cls.Config()))}\n\n"
+            f"Settings that `set <param> <value>` may change at run time: {settable}.")
 
 
 def render(text: str) -> str:

@@ -60,7 +60,7 @@ def parse_line(cls: type[Message], line: str) -> Message:
         words = line.split()
         if len(words) % 2:
             raise ValueError("Joints lines are 'name value name value ...'")
-        return Joints(names=words[0::2], positions=[float(v) for v in words[1::2]])
+        return Joints(names=words[0::2], positions=np.array([float(v) for v in words[1::2]]))
     d = json.loads(line)
     if not isinstance(d, dict):
         raise ValueError("expected a JSON object of message fields")

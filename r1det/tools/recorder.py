@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import cv2
 import numpy as np
@@ -43,7 +43,7 @@ class PortRecorder:
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "info.json").write_text(json.dumps({"port": port, "type": msg_type}))
         self.log = open(self.dir / "data.log", "a")
-        self.bin = None
+        self.bin: BinaryIO | None = None
         self.t0 = t0
         self.n = 0
         self.lock = threading.Lock()
@@ -97,9 +97,9 @@ def record(node: Node, ports: list[str], folder: Path, duration: float | None = 
         if time.monotonic() - last > 2.0:
             last = time.monotonic()
             print("  " + "  ".join(f"{r.dir.name}: {r.n}" for r in recorders), file=out, flush=True)
-    for port in inputs:  # stop the callbacks before the files close
-        port.close()
-        node.forget(port)
+    for inp in inputs:  # stop the callbacks before the files close
+        inp.close()
+        node.forget(inp)
     for r in recorders:
         r.close()
     return {r.dir.name: r.n for r in recorders}

@@ -95,9 +95,11 @@ def test_tiny_run_writes_every_field_with_sane_values(weights, tmp_path, capsys)
     assert sp["falkon_s"] == t["train_all_s"]
     assert sp["falkon_with_extraction_s"] == pytest.approx(t["train_all_s"] + t["extract_train_s"])
     if b["time_to_reach_falkon_map_s"] is None:
-        assert sp["is_lower_bound"] and sp["ratio"] == pytest.approx(max(b["budget_s"], b["last_miss_s"]) / sp["falkon_s"])
+        assert sp["is_lower_bound"]
+        assert sp["ratio"] == pytest.approx(max(b["budget_s"], b["last_miss_s"]) / sp["falkon_s"])
     else:
-        assert not sp["is_lower_bound"] and sp["ratio"] == pytest.approx(b["time_to_reach_falkon_map_s"] / sp["falkon_s"])
+        assert not sp["is_lower_bound"]
+        assert sp["ratio"] == pytest.approx(b["time_to_reach_falkon_map_s"] / sp["falkon_s"])
         assert sp["ratio_low"] == pytest.approx(b["last_miss_s"] / sp["falkon_s"]) and sp["ratio_low"] <= sp["ratio"]
     assert set(r["targets"]) == {"add_class_s", "handheld_map", "fps", "speedup"}
     assert all(isinstance(v["pass"], bool) for v in r["targets"].values())

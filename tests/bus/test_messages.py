@@ -55,7 +55,8 @@ def test_other_types_roundtrip():
     req = roundtrip(AnnotationRequest(request_id="r1", image=img, boxes=[[0, 0, 2, 2]], labels=["mug"], scores=[0.2],
                                       reason="low score"))
     assert req.image.seq == 9 and req.reason == "low score" and req.labels == ["mug"]
-    ann = roundtrip(Annotation(request_id="r1", image_seq=9, boxes=[[0, 0, 2, 2]], labels=["mug"], annotator="human:ann"))
+    ann = roundtrip(Annotation(request_id="r1", image_seq=9, boxes=[[0, 0, 2, 2]], labels=["mug"],
+                               annotator="human:ann"))
     assert ann.annotator == "human:ann" and ann.image is None
     gt = roundtrip(GroundTruth(image_seq=2, camera="torso", boxes=[[1, 1, 3, 3]], labels=["cup_1"], visible_px=[40]))
     assert gt.camera == "torso" and list(gt.visible_px) == [40]
@@ -82,7 +83,7 @@ def test_detections_carry_the_image_size():
         with pytest.raises(ValueError, match="width and height"):
             Detections(width=w, height=h)
         with pytest.raises(DecodeError, match="width and height"):
-            decode(reframe(encode(Detections()), lambda hd: hd.update(width=w, height=h)), Detections)
+            decode(reframe(encode(Detections()), lambda hd, w=w, h=h: hd.update(width=w, height=h)), Detections)
 
 
 def test_wrong_shape_nan_boxes_and_oversize_rejected():

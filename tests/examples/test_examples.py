@@ -125,8 +125,8 @@ def test_teach_from_folder_learns_two_objects_and_finds_them_in_new_frames(tmp_p
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"wrote {model}: classes book_2, mug_10" in done.stdout
     assert model.is_file()
-    found = {line.split()[0]: line.split()[1:] for line in done.stdout.splitlines() if line.endswith(tuple("0123456789-"))
-             and line.split()[0].endswith(".png")}
+    found = {line.split()[0]: line.split()[1:] for line in done.stdout.splitlines()
+             if line.endswith(tuple("0123456789-")) and line.split()[0].endswith(".png")}
     assert sorted(found) == sorted(file for file, _, _ in held_out)
     for file, name, box in held_out:
         label, score, *got = found[file]

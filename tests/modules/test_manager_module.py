@@ -68,8 +68,8 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
     procs.module("blobber", node=node)
     procs.module("detector", "train_frames=45", name="detection", node=node, timeout=120)
     for src, dst in (("/r1sim/head/depthImage:o", "/blobExtractor/depth:i"), ("/blobExtractor/roi:o", "/gaze/blob:i"),
-                     ("/r1sim/head/rgbImage:o", "/detection/img:i"), ("/blobExtractor/roi:o", "/detection/annotations:i"),
-                     ("/detection/dets:o", "/manager/dets:i")):
+                     ("/r1sim/head/rgbImage:o", "/detection/img:i"),
+                     ("/blobExtractor/roi:o", "/detection/annotations:i"), ("/detection/dets:o", "/manager/dets:i")):
         assert connect(node, src, dst)["ok"], (src, dst)
     detector = node.rpc_client("/detection/rpc", timeout=15)
     # settings: the runtime's set/get, checked against the config's field types (here before teaching)

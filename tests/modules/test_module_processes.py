@@ -48,8 +48,8 @@ def test_two_modules_exchange_images_and_detections(pipeline, node):
 def test_connect_and_disconnect_on_a_live_system_change_what_arrives(pipeline, node, procs):
     dets = node.in_port("/t/dets:i", Detections, connect=["/blobExtractor/roi:o"])
     assert dets.read(timeout=5) is not None
-    out = subprocess.run([sys.executable, "-m", "r1det", "disconnect", "/camera/depthImage:o", "/blobExtractor/depth:i"],
-                         env=procs.env, capture_output=True, text=True, timeout=30)
+    out = subprocess.run([sys.executable, "-m", "r1det", "disconnect", "/camera/depthImage:o",
+                          "/blobExtractor/depth:i"], env=procs.env, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     drain(dets, quiet=0.5, what="detections after disconnect")  # those already in flight
     assert dets.read(timeout=1.0) is None, "detections still arrive after disconnect"

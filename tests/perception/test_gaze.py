@@ -165,7 +165,8 @@ def test_pose_history_gives_each_box_the_pose_of_its_frame():
     assert s["blob"]["latest_used"] == 4 and s["dets"]["latest_used"] == 0
     assert s["blob"]["join"]["matched"] == 2 and s["blob"]["join"]["streams"]["box"]["too_old"] == 1
     dets_poses = s["dets"]["join"]["streams"]["pose"]
-    assert dets_poses["evicted"] == 3 and dets_poses["skipped"] == 1 and dets_poses["pending"] == 4  # 1-3 evicted, 4 skipped by the pair at 5
+    # 1-3 evicted, 4 skipped by the pair at 5
+    assert dets_poses["evicted"] == 3 and dets_poses["skipped"] == 1 and dets_poses["pending"] == 4
 
 
 def test_config_for_another_image_size():

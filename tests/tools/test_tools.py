@@ -140,7 +140,6 @@ def _descendants(pid: int) -> set[int]:
 
 def test_launcher_starts_and_stops_an_app_of_three_modules(procs, node, tmp_path):
     frames = make_frames(tmp_path / "frames")
-    port = procs.endpoint.rsplit(":", 1)[1]
     manifest = tmp_path / "app.toml"
     manifest.write_text(f"""
 [app]

@@ -123,7 +123,7 @@ class EfficientNetLite0Backbone(nn.Module):
         with torch.set_grad_enabled(grad and grad_from == 0):
             x = net._swish(net._bn0(net._conv_stem(x)))
         for idx, block in enumerate(net._blocks):
-            with torch.set_grad_enabled(grad and idx >= grad_from):
+            with torch.set_grad_enabled(grad and grad_from is not None and idx >= grad_from):
                 x = block(x)
             if idx in wanted:
                 out[wanted[idx]] = x
@@ -152,6 +152,7 @@ class EfficientNetLite0Backbone(nn.Module):
             conv, bn = getattr(parent, conv_name, None), getattr(parent, bn_name, None)
             if conv is None or not isinstance(bn, nn.BatchNorm2d):
                 continue  # blocks with expand ratio 1 have no expansion conv
+            assert bn.running_mean is not None and bn.running_var is not None  # BatchNorm2d tracks them by default
             conv.weight, conv.bias = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var,
                                                           bn.eps, bn.weight, bn.bias)
             setattr(parent, bn_name, nn.Identity())

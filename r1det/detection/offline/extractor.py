@@ -37,7 +37,8 @@ def shipped_weights_path() -> Path:
     try:
         path = data_path("models") / WEIGHTS_FILENAME
     except FileNotFoundError as e:
-        raise FileNotFoundError(f"{e}; run `r1det pretrain --out models` to create the off-line stage weights") from None
+        raise FileNotFoundError(f"{e}; run `r1det pretrain --out models` "
+                                "to create the off-line stage weights") from None
     if not path.is_file():
         raise FileNotFoundError(f"shipped off-line stage weights not found at {path}; "
                                 "run `r1det pretrain --out models` to create them")
@@ -86,7 +87,8 @@ class FeatureExtractor:
     """
 
     def __init__(self, stage: OfflineStage, normalizer: PretrainNormalizer,
-                 backbone: EfficientNetLite0Backbone | None = None, config: ExtractorConfig = ExtractorConfig()) -> None:
+                 backbone: EfficientNetLite0Backbone | None = None,
+                 config: ExtractorConfig = ExtractorConfig()) -> None:
         if normalizer.feature_dim != stage.feature_dim:
             raise ValueError(f"normalizer dim {normalizer.feature_dim} != stage feature dim {stage.feature_dim}")
         limit = stage.rpn._post_nms_top_n["testing"]

@@ -29,8 +29,11 @@ class ProposalFeatures(Protocol):
             training and classification.
     """
 
-    feature_dim: int
-    normalizer: FeatureNormalizer | None
+    @property
+    def feature_dim(self) -> int: ...
+
+    @property
+    def normalizer(self) -> FeatureNormalizer | None: ...
 
     def extract(
         self,

@@ -39,7 +39,8 @@ class FeatureNormalizer:
     def fit(self, features: torch.Tensor) -> FeatureNormalizer:
         """Compute the statistics from features Tensor[N, D] (N >= 1). Returns self."""
         if not isinstance(features, torch.Tensor) or features.ndim != 2 or features.shape[0] == 0:
-            raise ValueError(f"features are expected to be a tensor [N, D] with N >= 1, got {getattr(features, 'shape', features)}")
+            raise ValueError("features are expected to be a tensor [N, D] with N >= 1, "
+                             f"got {getattr(features, 'shape', features)}")
         f = features.to(torch.float64)
         mean = f.mean(dim=0)
         mean_norm = float(torch.linalg.vector_norm(f - mean, dim=1).mean())

@@ -34,7 +34,8 @@ class OfflineStageConfig:
 
     def __post_init__(self) -> None:
         if self.size_divisible <= 0 or self.size_divisible % max(LEVELS[n][2] for n in self.roi.featmap_names):
-            raise ValueError(f"size_divisible must be a positive multiple of the largest stride, got {self.size_divisible}")
+            raise ValueError("size_divisible must be a positive multiple of the largest stride, "
+                             f"got {self.size_divisible}")
         if len(self.rpn.anchor_sizes) != len(self.roi.featmap_names):
             raise ValueError("rpn.anchor_sizes needs one entry per feature level in roi.featmap_names")
 

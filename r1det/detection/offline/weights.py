@@ -46,6 +46,7 @@ def save_stage(path: Path, stage: OfflineStage, normalizer: PretrainNormalizer, 
         raise ValueError(f"normalizer has dim {normalizer.feature_dim}, the stage's features have {stage.feature_dim}")
     state = {k: (v.to(STORAGE_DTYPE) if v.is_floating_point() else v).contiguous()
              for k, v in stage.state_dict().items()}
+    assert normalizer.mean_norm is not None  # fitted: feature_dim above raises otherwise
     payload = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,

@@ -9,6 +9,7 @@ no +1), as in torchvision.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torchvision.ops import box_iou
@@ -23,7 +24,8 @@ _DELTA_CLIP = math.log(1000.0 / 16)
 
 def _check_boxes(name: str, boxes: torch.Tensor) -> None:
     if not isinstance(boxes, torch.Tensor) or boxes.ndim != 2 or boxes.shape[1] != 4:
-        raise ValueError(f"{name} is expected to be a tensor [N, 4] (x1, y1, x2, y2), got {getattr(boxes, 'shape', boxes)}")
+        raise ValueError(f"{name} is expected to be a tensor [N, 4] (x1, y1, x2, y2), "
+                         f"got {getattr(boxes, 'shape', boxes)}")
 
 
 def _centre_size(boxes: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -118,7 +120,8 @@ class BoxRefiner:
         n = features.shape[0] if features.ndim == 2 else -1
         if n < self.config.min_samples or proposals.shape[0] != n or gt_boxes.shape[0] != n:
             raise ValueError(
-                f"features [N, D], proposals [N, 4] and gt_boxes [N, 4] with N >= {self.config.min_samples} are expected,"
+                f"features [N, D], proposals [N, 4] and gt_boxes [N, 4] with N >= {self.config.min_samples} "
+                "are expected,"
                 f" got {tuple(features.shape)}, {tuple(proposals.shape)}, {tuple(gt_boxes.shape)}"
             )
         targets = encode_boxes(proposals.double(), gt_boxes.double())  # [N, 4]
@@ -166,8 +169,9 @@ class BoxRefiner:
             raise RuntimeError("BoxRefiner.state_dict called before fit")
         return {"weights": self.weights, "target_mean": self.target_mean, "target_std": self.target_std}
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         w, m, s = state.get("weights"), state.get("target_mean"), state.get("target_std")
-        if not all(isinstance(t, torch.Tensor) for t in (w, m, s)) or w.ndim != 2 or w.shape[1] != 4:  # type: ignore[union-attr]
+        if (not (isinstance(w, torch.Tensor) and isinstance(m, torch.Tensor) and isinstance(s, torch.Tensor))
+                or w.ndim != 2 or w.shape[1] != 4):
             raise ValueError("invalid BoxRefiner state: weights [D + 1, 4], target_mean [4], target_std [4] expected")
-        self.weights, self.target_mean, self.target_std = w, m, s  # type: ignore[assignment]
+        self.weights, self.target_mean, self.target_std = w, m, s

@@ -183,7 +183,8 @@ class OnlineDetectorConfig:
             raise ValueError(f"nms_iou is expected in (0, 1], got {self.nms_iou!r}")
         _check_positive_int("max_detections", self.max_detections)
         if not isinstance(self.refine_extra_batches, int) or self.refine_extra_batches < 0:
-            raise ValueError(f"refine_extra_batches is expected to be an integer >= 0, got {self.refine_extra_batches!r}")
+            raise ValueError("refine_extra_batches is expected to be an integer >= 0, "
+                             f"got {self.refine_extra_batches!r}")
         _check_positive_int("extract_batch_size", self.extract_batch_size)
         if self.storage_dtype not in ("float16", "float32"):
             raise ValueError(f"storage_dtype is expected to be 'float16' or 'float32', got {self.storage_dtype!r}")

@@ -9,6 +9,7 @@ its box-regression samples (proposals with IoU >= 0.6 plus the GT itself).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -54,13 +55,13 @@ class Frame:
         }
 
     @staticmethod
-    def from_state(state: dict[str, object], feature_dim: int) -> Frame:
+    def from_state(state: dict[str, Any], feature_dim: int) -> Frame:
         """Rebuild from ``to_state()``; ValueError if fields are missing or shapes disagree."""
         try:
             frame = Frame(
-                proposals=state["proposals"], features=state["features"], gt_boxes=state["gt_boxes"],  # type: ignore[arg-type]
-                gt_labels=[str(s) for s in state["gt_labels"]], gt_features=state["gt_features"],  # type: ignore[attr-defined, arg-type]
-                source=str(state["source"]), width=int(state["width"]), height=int(state["height"]),  # type: ignore[arg-type]
+                proposals=state["proposals"], features=state["features"], gt_boxes=state["gt_boxes"],
+                gt_labels=[str(s) for s in state["gt_labels"]], gt_features=state["gt_features"],
+                source=str(state["source"]), width=int(state["width"]), height=int(state["height"]),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"invalid frame in dataset: {exc!r}") from exc

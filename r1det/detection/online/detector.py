@@ -180,7 +180,8 @@ class OnlineDetector:
         names = self.dataset.labels() if labels is None else [_check_label(n) for n in labels]
         for name in names:
             if name not in self.dataset.labels():
-                raise ValueError(f"unknown class {name!r}: the dataset has no box of it (known: {self.dataset.labels()})")
+                raise ValueError(f"unknown class {name!r}: the dataset has no box of it "
+                                 f"(known: {self.dataset.labels()})")
         return [self._train_class(name, self.config.minibootstrap.n_batches) for name in names]
 
     def forget(self, label: str, missing_ok: bool = False) -> None:
@@ -234,7 +235,8 @@ class OnlineDetector:
         result = []
         for i, (props, feats) in enumerate(outputs):
             g = 0 if boxes is None else boxes[i].shape[0]
-            if props.ndim != 2 or props.shape[1] != 4 or feats.shape != (props.shape[0], self.feature_dim) or props.shape[0] < g:
+            if (props.ndim != 2 or props.shape[1] != 4 or feats.shape != (props.shape[0], self.feature_dim)
+                    or props.shape[0] < g):
                 raise ValueError(
                     f"extractor output {i} is expected as proposals [R >= {g}, 4] and features [R, {self.feature_dim}],"
                     f" got {tuple(props.shape)} and {tuple(feats.shape)}"
@@ -257,7 +259,8 @@ class OnlineDetector:
         if positives.shape[0] == 0:
             raise ValueError(f"class {label!r} has no ground-truth box in the dataset")
         gen = torch.Generator().manual_seed(seed)
-        negatives = self._normalise(self.dataset.sample_negatives(label, n_batches * mb_cfg.batch_size, mb_cfg.negative_iou, gen))
+        negatives = self._normalise(self.dataset.sample_negatives(label, n_batches * mb_cfg.batch_size,
+                                                                  mb_cfg.negative_iou, gen))
         if negatives.shape[0] == 0:
             raise ValueError(f"class {label!r} has no negative proposal (IoU < {mb_cfg.negative_iou}) in the dataset")
         result = Minibootstrap(mb_cfg).fit(positives, negatives)
@@ -345,7 +348,8 @@ class OnlineDetector:
     def _check_feature_dim(self, payload: dict[str, object], path: str | os.PathLike[str]) -> None:
         if payload.get("feature_dim") != self.feature_dim:
             raise ValueError(
-                f"{path} holds features of dimension {payload.get('feature_dim')!r}, but the extractor gives {self.feature_dim}"
+                f"{path} holds features of dimension {payload.get('feature_dim')!r}, "
+                f"but the extractor gives {self.feature_dim}"
             )
 
 
@@ -392,7 +396,8 @@ def _check_image(image: object, index: int) -> np.ndarray:
 def _parse_boxes(boxes: object, where: str) -> torch.Tensor:
     """A box [4] or boxes [G, 4] (lists, numpy or torch) -> float32 Tensor[G, 4], validated."""
     try:
-        t = torch.as_tensor(np.asarray(boxes.detach().cpu() if isinstance(boxes, torch.Tensor) else boxes, dtype=np.float32))
+        t = torch.as_tensor(np.asarray(boxes.detach().cpu() if isinstance(boxes, torch.Tensor) else boxes,
+                                       dtype=np.float32))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: boxes are expected to be numbers [4] or [G, 4], got {boxes!r}") from exc
     if t.ndim == 1 and t.numel() in (0, 4):

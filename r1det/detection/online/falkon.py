@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -319,7 +320,8 @@ class Falkon:
 
     def _as_targets(self, X: torch.Tensor, Y: torch.Tensor) -> torch.Tensor:
         if not isinstance(Y, torch.Tensor) or Y.ndim not in (1, 2) or Y.shape[0] != X.shape[0]:
-            raise ValueError(f"Y is expected to be a tensor [n] or [n, t] with n = {X.shape[0]}, got {getattr(Y, 'shape', Y)}")
+            raise ValueError(f"Y is expected to be a tensor [n] or [n, t] with n = {X.shape[0]}, "
+                             f"got {getattr(Y, 'shape', Y)}")
         if X.shape[0] == 0:
             raise ValueError("X is expected to have at least one row, got 0")
         self._single_output = Y.ndim == 1
@@ -386,18 +388,19 @@ class Falkon:
             "iterations": self.iterations_,
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore from ``state_dict()``; raises ValueError if a key is missing or malformed."""
         try:
             centres, alpha = state["centres"], state["alpha"]
-            sigma, penalty = float(state["sigma"]), float(state["penalty"])  # type: ignore[arg-type]
+            sigma, penalty = float(state["sigma"]), float(state["penalty"])
             single = bool(state["single_output"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"invalid Falkon state: {exc!r}") from exc
-        if not (isinstance(centres, torch.Tensor) and isinstance(alpha, torch.Tensor)) or centres.ndim != 2 or alpha.ndim != 2 or alpha.shape[0] != centres.shape[0]:
+        if (not (isinstance(centres, torch.Tensor) and isinstance(alpha, torch.Tensor))
+                or centres.ndim != 2 or alpha.ndim != 2 or alpha.shape[0] != centres.shape[0]):
             raise ValueError("invalid Falkon state: centres [M, D] and alpha [M, T] are expected")
         self.kernel = GaussianKernel(sigma, self.kernel.block_rows)
         self.penalty = penalty
         self.centres_, self.alpha_ = centres, alpha
         self._single_output = single
-        self.iterations_ = int(state.get("iterations", 0))  # type: ignore[arg-type]
+        self.iterations_ = int(state.get("iterations", 0))

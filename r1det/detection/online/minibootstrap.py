@@ -110,7 +110,8 @@ class Minibootstrap:
                 raise ValueError(f"{name} are expected to be a tensor [N, D] with N >= 1, got {getattr(x, 'shape', x)}")
         if positives.shape[1] != negatives.shape[1] or positives.dtype != negatives.dtype:
             raise ValueError(
-                f"positives and negatives are expected to share D and dtype, got {tuple(positives.shape)} {positives.dtype}"
+                "positives and negatives are expected to share D and dtype, "
+                f"got {tuple(positives.shape)} {positives.dtype}"
                 f" and {tuple(negatives.shape)} {negatives.dtype}"
             )
 

@@ -49,7 +49,8 @@ class PretrainConfig:
             raise ValueError("frames, eval_frames, stats_frames, epochs and batch_size must be positive")
         if not (self.lr > 0 and self.weight_decay >= 0 and self.warmup_iters >= 0 and self.train_minutes >= 0
                 and self.max_batches >= 0):
-            raise ValueError("expected lr > 0, weight_decay >= 0, warmup_iters >= 0, train_minutes >= 0, max_batches >= 0")
+            raise ValueError("expected lr > 0, weight_decay >= 0, warmup_iters >= 0, train_minutes >= 0, "
+                             "max_batches >= 0")
 
     def data_key(self, what: str) -> str:
         """Short hash naming a cache of the frames this configuration renders for ``what``."""

@@ -83,7 +83,7 @@ def synthetic_frames(n: int, seed: int, size: tuple[int, int] = (240, 320), max_
     rng = np.random.default_rng(seed)
     h, w = size
     for i in range(n):
-        img = rng.integers(60, 200, size=(h, w, 3), dtype=np.uint8)
+        img: np.ndarray = rng.integers(60, 200, size=(h, w, 3), dtype=np.uint8)
         img = cv2.GaussianBlur(img, (0, 0), 3.0)
         owner = np.full((h, w), -1, dtype=np.int32)  # which shape owns each pixel (later shapes occlude)
         labels: list[str] = []
@@ -289,7 +289,7 @@ def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimS
         if kind == "handheld":
             sim.scene_handheld(names[scene % len(names)], motion=motions[(scene // len(names)) % len(motions)],
                                seed=seed * 100_003 + scene)
-            cameras = ("head",)
+            cameras: tuple[str, ...] = ("head",)
         else:
             if groups:
                 group, arrangement = groups[scene % len(groups)]

@@ -93,7 +93,7 @@ def feature_statistics(extractor: FeatureExtractor, cache: TrunkCache, n_frames:
     """Normalisation statistics from the test-mode RoI features of ``n_frames`` pre-training frames."""
     rng = np.random.default_rng(seed)
     idx = sorted(rng.choice(len(cache), size=min(n_frames, len(cache)), replace=False).tolist())
-    feats = []
+    feats: list[torch.Tensor] = []
     for s in tqdm(range(0, len(idx), 8), desc="feature statistics", unit="batch"):
         trunk, sizes = cache.batch(idx[s:s + 8])
         feats.extend(f for _, f in extractor.extract_from_trunk(trunk, sizes, mode="test"))

@@ -33,7 +33,8 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         "",
         "## Training data (pre-training instances only; the 21 test instances are never shown)",
         f"- source: {d['description']['kind']}; seed {c['seed']}",
-        f"- {d['train_frames']} frames ({d['train_sources']}), {d['train_instances']} instances, {d['train_scenes']} scenes",
+        f"- {d['train_frames']} frames ({d['train_sources']}), {d['train_instances']} instances, "
+        f"{d['train_scenes']} scenes",
         f"- ground-truth boxes: {_boxes_text(d['train_boxes'])}",
         f"- schedule: {c['epochs']} epochs planned, batch {c['batch_size']}, AdamW lr {c['lr']} (warm-up "
         f"{c['warmup_iters']} batches, cosine to 5 %), weight decay {c['weight_decay']}; "
@@ -82,7 +83,8 @@ def _cap_text(c: dict[str, Any], losses: list[dict[str, float]], frames: int) ->
     ran = sum(int(h["batches"]) for h in losses)
     planned = planned_batches(frames, c["batch_size"], c["epochs"], c.get("max_batches", 0))
     if ran >= planned:
-        return f"all {planned} planned batches ran ({planned / max(1, batches_per_epoch(frames, c['batch_size'])):.2f} epochs)"
+        epochs = planned / max(1, batches_per_epoch(frames, c['batch_size']))
+        return f"all {planned} planned batches ran ({epochs:.2f} epochs)"
     return (f"stopped by the --train-minutes {c['train_minutes']:g} cap after {ran} of {planned} batches "
             f"({ran / max(1, batches_per_epoch(frames, c['batch_size'])):.2f} epochs); the learning rate was annealed "
             "against the cap's time, so the run ended at the schedule's final rate")

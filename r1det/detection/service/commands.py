@@ -55,7 +55,9 @@ def parse(words: list[Any]) -> DetectorCommand | str | None:
             return "fail usage: forget <label> | forget all"
         return DetectorCommand("forget_all") if w[1] == "all" else DetectorCommand("forget", (w[1],))
     if w[:2] in (["start", "refinement"], ["stop", "refinement"]):
-        return DetectorCommand(f"{w[0]}_refinement") if len(w) == 2 else "fail usage: start refinement | stop refinement"
+        if len(w) == 2:
+            return DetectorCommand(f"{w[0]}_refinement")
+        return "fail usage: start refinement | stop refinement"
     if head in ("save", "load"):
         if len(w) != 3 or w[1] not in ("model", "dataset"):
             return f"fail usage: {head} model <name> | {head} dataset <name>"
@@ -65,5 +67,7 @@ def parse(words: list[Any]) -> DetectorCommand | str | None:
             return f"fail {e}"
         return DetectorCommand("save", (w[1], w[2])) if head == "save" else DetectorCommand(f"load_{w[1]}", (w[2],))
     if head == "list":
-        return DetectorCommand("list", (w[1],)) if w[1:] in (["classes"], ["models"]) else "fail usage: list classes | list models"
+        if w[1:] in (["classes"], ["models"]):
+            return DetectorCommand("list", (w[1],))
+        return "fail usage: list classes | list models"
     return None

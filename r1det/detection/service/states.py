@@ -4,7 +4,8 @@
 states, transitions, refusal texts) and adds what only the detector's states say: the ``state`` each
 reports in the status, whether frames are scored and offered for annotation in it, and the replies to
 unmet guards. :class:`DetectorStates` is the running machine: :meth:`DetectorStates.fire` moves it, or
-returns the refusal text; :meth:`DetectorStates.refusal` only asks. Not thread-safe: the service calls it under its own lock.
+returns the refusal text; :meth:`DetectorStates.refusal` only asks. Not thread-safe: the service calls it
+under its own lock.
 """
 from __future__ import annotations
 

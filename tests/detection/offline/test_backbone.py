@@ -84,7 +84,8 @@ def test_imagenet_head_recognises_a_checkerboard(backbone):
 def test_images_to_tensor_normalises_and_rejects_bad_input():
     t = images_to_tensor([np.full((4, 5, 3), 255, np.uint8), np.zeros((4, 5, 3), np.uint8)])
     assert t.shape == (2, 3, 4, 5) and t.dtype == torch.float32
-    assert torch.allclose(t[0], torch.full((3, 4, 5), 128 / 128)) and torch.allclose(t[1], torch.full((3, 4, 5), -127 / 128))
+    assert torch.allclose(t[0], torch.full((3, 4, 5), 128 / 128))
+    assert torch.allclose(t[1], torch.full((3, 4, 5), -127 / 128))
     with pytest.raises(ValueError, match="non-empty list"):
         images_to_tensor([])
     with pytest.raises(ValueError, match=r"images\[0\]"):

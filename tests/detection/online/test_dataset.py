@@ -87,4 +87,5 @@ def test_state_roundtrip_and_errors(dataset):
     with pytest.raises(ValueError, match="invalid frame"):
         other.load_state_dict({"frames": [{"proposals": torch.zeros(0, 4)}]})
     with pytest.raises(ValueError, match="dimension 3"):
-        other.add([Frame(torch.zeros(1, 4), torch.zeros(1, 5), torch.zeros(0, 4), [], torch.zeros(0, 5), "refine", 1, 1)])
+        other.add([Frame(torch.zeros(1, 4), torch.zeros(1, 5), torch.zeros(0, 4), [], torch.zeros(0, 5),
+                         "refine", 1, 1)])

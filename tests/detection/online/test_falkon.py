@@ -164,7 +164,8 @@ def test_conjugate_gradient_solves_spd_system():
 def test_cuda_device_follows_inputs():
     X, Y, Xt = problem(n=200)
     cpu = Falkon(GaussianKernel(2.0), 1e-3, centres=X[:50], maxiter=300, options=TIGHT).fit(X, Y[:, 0])
-    gpu = Falkon(GaussianKernel(2.0), 1e-3, centres=X[:50].cuda(), maxiter=300, options=TIGHT).fit(X.cuda(), Y[:, 0].cuda())
+    gpu = Falkon(GaussianKernel(2.0), 1e-3, centres=X[:50].cuda(), maxiter=300,
+                 options=TIGHT).fit(X.cuda(), Y[:, 0].cuda())
     pred = gpu.predict(Xt.cuda())
     assert pred.device.type == "cuda" and gpu.alpha_.device.type == "cuda"
     torch.testing.assert_close(pred.cpu(), cpu.predict(Xt), rtol=1e-6, atol=1e-8)
@@ -174,5 +175,6 @@ def test_fitted_values_equal_predictions_on_training_points():
     X, Y, _ = problem(n=100)
     model = Falkon(GaussianKernel(1.5), 1e-3, centres=30).fit(X, Y[:, 0])
     torch.testing.assert_close(model.fitted_values_, model.predict(X))
-    streamed = Falkon(GaussianKernel(1.5), 1e-3, centres=30, options=FalkonOptions(kernel_cache_bytes=0)).fit(X, Y[:, 0])
+    streamed = Falkon(GaussianKernel(1.5), 1e-3, centres=30,
+                      options=FalkonOptions(kernel_cache_bytes=0)).fit(X, Y[:, 0])
     assert streamed.fitted_values_ is None

@@ -58,7 +58,8 @@ def test_proposal_recall_empty_inputs():
 
 # ------------------------------------------------------------------------------------------ data
 def test_keep_valid_boxes_clips_and_drops_slivers():
-    b, lab = keep_valid_boxes(np.array([[-5, -5, 10, 10], [0, 0, 1, 50], [300, 200, 400, 300]]), ["a", "b", "c"], 240, 320)
+    b, lab = keep_valid_boxes(np.array([[-5, -5, 10, 10], [0, 0, 1, 50], [300, 200, 400, 300]]), ["a", "b", "c"],
+                              240, 320)
     assert lab == ["a", "c"] and b.tolist() == [[0, 0, 10, 10], [300, 200, 320, 240]]
     b, lab = keep_valid_boxes(np.zeros((0, 4)), [], 240, 320)
     assert b.shape == (0, 4) and lab == []
@@ -117,7 +118,8 @@ def test_training_lowers_the_loss(backbone):
     history = train_stage(stage, cache, PretrainConfig(data="synthetic", epochs=3, batch_size=4, warmup_iters=2,
                                                        lr=2e-3))
     assert [h["epoch"] for h in history] == [1, 2, 3]
-    total = [sum(h[k] for k in ("loss_objectness", "loss_rpn_box_reg", "loss_classifier", "loss_box_reg")) for h in history]
+    total = [sum(h[k] for k in ("loss_objectness", "loss_rpn_box_reg", "loss_classifier", "loss_box_reg"))
+             for h in history]
     assert total[-1] < 0.8 * total[0], total
     assert not stage.training
 
