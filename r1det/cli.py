@@ -39,6 +39,7 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("bench", "ablation"): Delegated("r1det.bench.detector_ablation:main",
                                      "on-line detector mAP as its speed settings vary"),
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
+    ("bench", "naming"): Delegated("r1det.bench.naming:main", '"what is this" on the test objects taught from blob boxes'),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

@@ -4,6 +4,8 @@ Pure functions of boxes, so the manager's answers are testable without a detecto
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from r1det.boxes import centre, centres
@@ -53,3 +55,28 @@ def locate(boxes: np.ndarray, scores: np.ndarray, labels: list[str], label: str,
         return None
     u, _ = centre(boxes[i])
     return "left" if u < width / 3 else "right" if u > 2 * width / 3 else "centre"
+
+
+def name_at_centre(frames: Sequence[tuple[np.ndarray, np.ndarray, list[str]]], width: int, height: int,
+                   radius: float = 0.2) -> str | None:
+    """What is at the image centre over a few frames: a vote of :func:`centre_detection` per frame.
+
+    Args:
+        frames: (boxes [N, 4] xyxy pixels, scores [N], labels) of each frame, oldest first (N may be 0).
+        width, height, radius: as in :func:`centre_detection`.
+    Returns:
+        The label named in most frames, or None when more frames have nothing near the centre than
+        any label; a tie between labels goes to the one with the highest summed score, a tie between a
+        label and nothing goes to the label.
+    """
+    votes: dict[str | None, int] = {}
+    weight: dict[str, float] = {}
+    for boxes, scores, labels in frames:
+        i = centre_detection(boxes, scores, labels, width, height, radius)
+        label = None if i is None else labels[i]
+        votes[label] = votes.get(label, 0) + 1
+        if label is not None:
+            weight[label] = weight.get(label, 0.0) + float(np.asarray(scores).reshape(-1)[i])
+    if not votes:
+        return None
+    return max(votes, key=lambda k: (votes[k], k is not None, weight.get(k, 0.0) if k is not None else 0.0))

@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from r1det.bus.seqjoin import SeqJoin
+from r1det.detection.service.box_gate import BoxGate
 
 
 class _Box(NamedTuple):
@@ -83,6 +84,7 @@ class Collector:
         target: frames to collect (150 in the paper).
         buffer: where the RGB frames are, and the boxes wait for them (see :class:`FrameBuffer`).
         min_side: boxes narrower or shorter than this (pixels) are refused.
+        gate: which valid boxes are used (see :class:`BoxGate`; default: every one).
     Attributes:
         samples: collected (image uint8 [H, W, 3], box float32 [4] xyxy pixels), in arrival order.
         refused: boxes refused (degenerate, outside the image, or never matched with a frame).
@@ -92,6 +94,7 @@ class Collector:
     target: int
     buffer: FrameBuffer
     min_side: float = 4.0
+    gate: BoxGate = field(default_factory=BoxGate)
     samples: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     refused: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -125,6 +128,8 @@ class Collector:
                 return
             if not np.isfinite(box).all() or min(box[2] - box[0], box[3] - box[1]) < self.min_side:
                 self.refused += 1
+                return
+            if not self.gate.admit(image_seq):
                 return
         self.buffer._add_box(image_seq, _Box(self, box))  # pairs at once (calling _accept) if the frame is there
 

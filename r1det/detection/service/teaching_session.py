@@ -16,6 +16,7 @@ import numpy as np
 
 from r1det.detection.online.dataset import Frame
 from r1det.detection.online.detector import OnlineDetector
+from r1det.detection.service.box_gate import BoxGate
 from r1det.detection.service.teaching import Collector, FrameBuffer
 
 
@@ -36,10 +37,12 @@ class TeachingSession:
     Args:
         label: the class taught. target: frames to collect. buffer: the RGB frames by ``seq``.
         min_box_px: blob boxes with a side below this (pixels) are refused. started: clock time (s) of the command.
+        stride: one box in this many frames is used (see :class:`r1det.detection.service.box_gate.BoxGate`).
     """
 
-    def __init__(self, label: str, target: int, buffer: FrameBuffer, min_box_px: float, started: float) -> None:
-        self.collector = Collector(label, target, buffer, min_box_px)
+    def __init__(self, label: str, target: int, buffer: FrameBuffer, min_box_px: float, started: float,
+                 stride: int = 1) -> None:
+        self.collector = Collector(label, target, buffer, min_box_px, gate=BoxGate(stride))
         self.label = label
         self.started = started
         self.collect_s = 0.0          # seconds from the command to the last frame (set once collected)
