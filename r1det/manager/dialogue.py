@@ -22,14 +22,14 @@ import logging
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, Protocol, Sequence
 
 from transitions import MachineError
 
 from r1det.bus import Detections, parse_reply
 from r1det.manager.grammar import Grammar, humanise
 from r1det.manager.machine import MachineSpec, build_machine
-from r1det.manager.scene import centre_detection, locate
+from r1det.manager.scene import locate, name_at_centre
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +80,8 @@ class DialogueConfig:
             (``Detections.size`` None: senders older than the field).
         centre_radius: "what is this" takes boxes within ``centre_radius * width`` px of the centre.
         max_age: detections older than this (seconds, by their stamp) are not "seen now".
+        answer_window: "what is this" is a vote over the detections of this many seconds before the
+            latest (0: the latest frame alone); see :func:`r1det.manager.scene.name_at_centre`.
         poll_period: seconds between two detector ``status`` polls in the training states.
         max_poll_failures: unanswered polls in a row before the detector is taken as lost.
         train_timeout: seconds in Supervised train before giving up on the detector.
@@ -89,6 +91,7 @@ class DialogueConfig:
     height: int = 240
     centre_radius: float = 0.2
     max_age: float = 2.0
+    answer_window: float = 1.0
     poll_period: float = 0.5
     max_poll_failures: int = 3
     train_timeout: float = 120.0
@@ -96,8 +99,8 @@ class DialogueConfig:
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
             raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.centre_radius < 0 or self.max_age <= 0 or self.poll_period < 0 or self.train_timeout <= 0:
-            raise ValueError("centre_radius and poll_period must be >= 0; max_age and train_timeout > 0 (seconds)")
+        if self.centre_radius < 0 or self.answer_window < 0 or self.max_age <= 0 or self.poll_period < 0 or self.train_timeout <= 0:
+            raise ValueError("centre_radius, answer_window and poll_period must be >= 0; max_age and train_timeout > 0")
         if self.max_poll_failures < 1:
             raise ValueError(f"max_poll_failures must be >= 1, got {self.max_poll_failures}")
 
@@ -111,15 +114,18 @@ class Dialogue:
     Args:
         services: the modules (see :class:`Services`).
         detections: returns the latest Detections from the detector, or None if none arrived.
+        recent: returns the detector's recent Detections of frames, oldest first (default: the latest alone).
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
         clock: wall-clock seconds (compared with detection stamps; ``time.time``).
     """
 
     def __init__(self, services: Services, detections: Callable[[], Detections | None] = lambda: None,
                  config: DialogueConfig = DialogueConfig(), grammar: Grammar | None = None,
-                 spec: MachineSpec | None = None, clock: Callable[[], float] = time.time) -> None:
+                 spec: MachineSpec | None = None, clock: Callable[[], float] = time.time,
+                 recent: Callable[[], Sequence[Detections]] | None = None) -> None:
         self.services = services
         self.detections = detections
+        self.recent = recent or (lambda: [d] if (d := self.detections()) is not None else [])
         self.config = config
         self.grammar = grammar or Grammar.load()
         self.spec = spec or MachineSpec.load()
@@ -328,11 +334,14 @@ class Dialogue:
             self._reply = Reply(False, self.phrase("see_nothing"))
             return
         width, height = dets.size or (self.config.width, self.config.height)
-        i = centre_detection(dets.boxes, dets.scores, dets.labels, width, height, self.config.centre_radius)
-        if i is None:
+        since = dets.stamp - self.config.answer_window
+        frames = [d for d in self.recent() if since <= d.stamp <= dets.stamp and d.size == dets.size] or [dets]
+        label = name_at_centre([(d.boxes, d.scores, d.labels) for d in frames], width, height,
+                               self.config.centre_radius)
+        if label is None:
             self._ok("dont_know")
         else:
-            self._ok("it_is", dets.labels[i])
+            self._ok("it_is", label)
 
     def locate_label(self, label: str, **_) -> None:
         dets = self._fresh()

@@ -12,6 +12,7 @@ Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/m
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,9 +95,10 @@ class ManagerModule(Module):
         dcfg = library_config(DialogueConfig, cfg)
         self.grammar = Grammar.load(cfg.grammar or None)
         self.latest: Detections | None = None
+        self.recent: deque[Detections] = deque(maxlen=64)  # detections of frames, for "what is this"
         self.sentences = 0
         self.dialogue = Dialogue(BusServices(self.node, cfg), self.latest_detections, dcfg, self.grammar,
-                                 MachineSpec.load(cfg.machine or None))
+                                 MachineSpec.load(cfg.machine or None), recent=self.recent_detections)
 
     def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
         self.dialogue.config = library_config(DialogueConfig, new)
@@ -106,7 +108,14 @@ class ManagerModule(Module):
         msg = self.dets_in.read(timeout=0)
         if msg is not None:
             self.latest = msg
+            if msg.image_seq >= 0:  # not the message announcing a change of classes
+                self.recent.append(msg)
         return self.latest
+
+    def recent_detections(self) -> list[Detections]:
+        """The last Detections of frames, oldest first (read in every ``update``)."""
+        self.latest_detections()
+        return list(self.recent)
 
     def all_commands(self) -> dict[str, str]:
         base = {k: v for k, v in super().all_commands().items() if k.split()[0] in _BUILTINS}
@@ -136,6 +145,7 @@ class ManagerModule(Module):
             sentence = " ".join(str(v) for v in msg.values)
             if sentence.strip():
                 self.tell(sentence)
+        self.latest_detections()  # keeps the recent detections for "what is this"
         self.dialogue.poll()
         self.publish_spoken()
 

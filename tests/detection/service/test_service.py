@@ -43,7 +43,8 @@ class Recorder(Outputs):
 def make(extractor, tmp_path, clock=time.monotonic, **cfg):
     out = Recorder()
     svc = DetectorService(OnlineDetector(extractor, CONFIG), ModelStore(tmp_path / "data"),
-                          DetectorServiceConfig(train_frames=8, min_box_px=4, **cfg), out, clock=clock)
+                          DetectorServiceConfig(**{"train_frames": 8, "min_box_px": 4, "train_stride": 1, **cfg}), out,
+                          clock=clock)
     return svc, out
 
 
