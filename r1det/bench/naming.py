@@ -41,6 +41,7 @@ from r1det.bench.blobber import box_iou
 from r1det.detection.service.service import DetectorServiceConfig
 
 IOU_GOOD = 0.7
+TEACHING_KEYS = ("min_box_px", "train_stride", "frame_buffer")  # the DetectorServiceConfig fields the bench uses
 
 
 @dataclass(frozen=True)
@@ -288,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     res["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs"
     print(f"r1det naming benchmark: teach {cfg.n_objects} objects from {cfg.boxes} boxes ({cfg.teach_motion}, "
           f"{cfg.train_frames} frames), name them in {cfg.test_motion} (answers over {cfg.window:g} s, head at "
-          f"{cfg.head}); teaching settings: " + ", ".join(f"{k}={v}" for k, v in res["service_config"].items()))
+          f"{cfg.head}); teaching settings: " + ", ".join(f"{k}={res['service_config'][k]}" for k in TEACHING_KEYS))
     print(f"machine: {res['machine']}; load average {load_before[0]:.2f} -> {res['loadavg_after'][0]:.2f}; "
           f"wall {res['wall_s']:.0f} s")
     print(format_table(res))

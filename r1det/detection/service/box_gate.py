@@ -1,11 +1,12 @@
 """Which blob boxes a teaching session takes: one frame in ``stride``, so the samples span the motion.
 
-Why (measured with ``r1det bench naming``, docs/benchmarks.md): 150 consecutive frames at 30 frames/s
-are 5 s of the teacher's motion. In the ``mixed`` motion the object turns in the image plane at
-0.36-0.6 rad/s, so 5 s show it in a third to a half of its orientations, and a class taught there is
-not recognised in the others (``flower_5`` shown in ``rotation2d`` was named right on 16-21 % of the
-questions, with the blob's boxes or with the true ones alike). Taking one frame in three spreads the
-same 150 samples over 15 s of motion, nearly a whole turn, and drops near-duplicate frames.
+Why (measured with ``r1det bench naming --objects 3``, the e2e test's objects and seeds): 150
+consecutive frames at 30 frames/s are 5 s of the teacher's motion. In the ``mixed`` motion the object
+turns in the image plane at 0.36-0.6 rad/s, so 5 s show it in a third to a half of its orientations,
+and a class taught there is not recognised in the others: ``flower_5`` shown in ``rotation2d`` was
+named right on 16 % of the questions when taught from the blob's boxes, and on 21 % when taught from
+the simulator's true boxes, so the blob's boxes (IoU >= 0.7 on 40 % of the flower's samples) were
+not what failed. One frame in three spreads the 150 samples over 15 s, nearly a whole turn: 50 %.
 
 The gate counts frames by their ``seq`` (the simulator's and the cameras' frame counter), not by the
 clock, so the samples are the same however busy the machine is.
