@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bench.blobber import box_iou
+from r1det.boxes import pair_iou
 from r1det.detection.service.service import DetectorServiceConfig
 
 IOU_GOOD = 0.7
@@ -141,7 +141,7 @@ def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scf
         before = collector.count
         collector.add_box(frame.seq, np.asarray(box, np.float32))
         if collector.count > before:
-            ious.append(box_iou(tuple(collector.samples[-1][1].tolist()), gt) if gt is not None else 0.0)
+            ious.append(pair_iou(collector.samples[-1][1], gt))
     collect_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     learned = collector.done
