@@ -93,13 +93,13 @@ class NamingBenchConfig:
             raise ValueError(f"boxes must be blob|gt and head home|object, got {self.boxes!r}, {self.head!r}")
 
     @classmethod
-    def quick(cls, **overrides: Any) -> "NamingBenchConfig":
+    def quick(cls, **overrides: Any) -> NamingBenchConfig:
         """The ``--quick`` preset: the e2e test's three objects, 40 teaching frames, 3 s of questions."""
-        return cls(**{**dict(n_objects=3, train_frames=40, test_seconds=3.0), **overrides})
+        return cls(**{"n_objects": 3, "train_frames": 40, "test_seconds": 3.0, **overrides})
 
 
 def _pose(joints: dict[str, float]):
-    from r1det.perception.gaze import HeadPose  # noqa: PLC0415
+    from r1det.perception.gaze import HeadPose
 
     return HeadPose(joints["neck_pitch"], joints["neck_yaw"])
 
@@ -107,10 +107,11 @@ def _pose(joints: dict[str, float]):
 def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scfg: DetectorServiceConfig,
           gaze_cfg) -> dict[str, Any]:
     """Teach ``name`` from blob (or true) boxes; returns the teaching record (IoUs of the samples, timings)."""
-    from r1det.detection.service.box_gate import BoxGate  # noqa: PLC0415
-    from r1det.detection.service.teaching import Collector, FrameBuffer  # noqa: PLC0415
-    from r1det.perception.blob import closest_blob  # noqa: PLC0415
-    from r1det.perception.gaze import box_centre, servo_target  # noqa: PLC0415
+    from r1det.boxes import centre
+    from r1det.detection.service.box_gate import BoxGate
+    from r1det.detection.service.teaching import Collector, FrameBuffer
+    from r1det.perception.blob import closest_blob
+    from r1det.perception.gaze import servo_target
 
     sim.scene_handheld(name, cfg.teach_motion, seed)
     t0 = time.perf_counter()
@@ -132,7 +133,7 @@ def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scf
         blob = closest_blob(cam.depth)
         box = blob.box if cfg.boxes == "blob" and blob is not None else gt if cfg.boxes == "gt" else None
         if blob is not None:  # the gaze follows the blob, as in the application (also with --boxes gt)
-            target = servo_target(*box_centre(blob.box), _pose(frame.joints), gaze_cfg)
+            target = servo_target(*centre(blob.box), _pose(frame.joints), gaze_cfg)
             if target is not None:
                 sim.set_joint_targets(target.as_joints())
         buffer.put(frame.seq, cam.rgb)
@@ -154,11 +155,11 @@ def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scf
 
 def name_it(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig) -> dict[str, Any]:
     """Show ``name`` in the test motion and answer "what is this" at every scored frame after ``settle``."""
-    from r1det.manager.scene import name_at_centre  # noqa: PLC0415
+    from r1det.manager.scene import name_at_centre
 
     info = sim.scene_handheld(name, cfg.test_motion, seed)
     rate = sim.config.rate_hz
-    n = int(round((cfg.settle + cfg.test_seconds) * rate))
+    n = round((cfg.settle + cfg.test_seconds) * rate)
     scored: list[tuple[float, np.ndarray, np.ndarray, list[str]]] = []
     answers: list[tuple[float, str | None]] = []
     centre: list[str] = []  # the label at the centre of each scored frame alone ("-": none)
@@ -190,17 +191,17 @@ def name_it(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig) -
             "predict_ms": round(1000 * predict_s / max(1, len(scored)), 1)}
 
 
-def run(cfg: NamingBenchConfig, scfg: DetectorServiceConfig = DetectorServiceConfig(), weights: str | None = None,
+def run(cfg: NamingBenchConfig, scfg: DetectorServiceConfig | None = None, weights: str | None = None,
         progress: bool = True) -> dict[str, Any]:
     """Teach every object, then name each; returns the results dict (see :func:`format_table`)."""
-    import torch  # noqa: PLC0415
-    import torchvision.ops  # noqa: F401, PLC0415  (before the EGL renderer; see docs/online_detection.md)
-    from tqdm import tqdm  # noqa: PLC0415
+    scfg = scfg or DetectorServiceConfig()
+    import torch
+    from tqdm import tqdm
 
-    from r1det.detection.offline.extractor import FeatureExtractor  # noqa: PLC0415
-    from r1det.detection.online.detector import OnlineDetector  # noqa: PLC0415
-    from r1det.perception.gaze import GazeConfig  # noqa: PLC0415
-    from r1det.sim import SimConfig, Simulator  # noqa: PLC0415
+    from r1det.detection.offline.extractor import FeatureExtractor
+    from r1det.detection.online.detector import OnlineDetector
+    from r1det.perception.gaze import GazeConfig
+    from r1det.sim import SimConfig, Simulator
 
     torch.set_num_threads(cfg.threads)
     detector = OnlineDetector(FeatureExtractor.from_weights(weights))
@@ -271,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="a DetectorServiceConfig setting of the teaching (repeatable), e.g. --set min_box_px=8")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     a = p.parse_args(argv)
-    from r1det.config import build_config, config_to_dict, parse_overrides  # noqa: PLC0415
+    from r1det.config import build_config, config_to_dict, parse_overrides
 
     given = {k: v for k, v in {"n_objects": a.objects, "train_frames": a.train_frames, "teach_seed": a.teach_seed,
                                "test_seed": a.test_seed, "window": a.window, "boxes": a.boxes, "head": a.head,

@@ -6,7 +6,8 @@ import numpy as np
 from r1det.bus import Detections
 from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply
 from r1det.manager.scene import name_at_centre
-from tests.manager.fakes import Clock, RecordingServices
+from tests.helpers import Clock
+from tests.manager.fakes import RecordingServices
 
 W, H = 320, 240
 CENTRE = [140, 100, 180, 140]
