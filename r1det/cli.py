@@ -1,7 +1,8 @@
 """The ``r1det`` command: YARP-like tools, the router, modules, the launcher, benchmarks, the demo.
 
 Bus flags (``--connect``, ``--listen``, ``--namespace``, ``--mode``, ``--bus-config``) follow the
-sub-command (``r1det name list --connect tcp/10.0.0.2:7447``); without them the environment and ``~/.config/r1det/bus.toml`` decide
+sub-command (``r1det name list --connect tcp/10.0.0.2:7447``); without them the environment and
+``~/.config/r1det/bus.toml`` decide
 (see :mod:`r1det.bus.config`).
 
 Every command and sub-command answers ``-h``/``--help``; help imports neither torch nor MuJoCo (each
@@ -16,9 +17,11 @@ import importlib
 import logging
 import os
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 from r1det.process import prepare_process
+
 
 class Delegated(NamedTuple):
     """A command implemented elsewhere by ``main(argv) -> int``, imported only when it runs."""
@@ -39,7 +42,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("bench", "ablation"): Delegated("r1det.bench.detector_ablation:main",
                                      "on-line detector mAP as its speed settings vary"),
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
-    ("bench", "naming"): Delegated("r1det.bench.naming:main", '"what is this" on the test objects taught from blob boxes'),
+    ("bench", "naming"): Delegated("r1det.bench.naming:main",
+                                   '"what is this" on the test objects taught from blob boxes'),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

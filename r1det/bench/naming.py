@@ -33,6 +33,7 @@ import platform
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -204,7 +205,7 @@ def run(cfg: NamingBenchConfig, scfg: DetectorServiceConfig | None = None, weigh
     from r1det.sim import SimConfig, Simulator
 
     torch.set_num_threads(cfg.threads)
-    detector = OnlineDetector(FeatureExtractor.from_weights(weights))
+    detector = OnlineDetector(FeatureExtractor.from_weights(Path(weights) if weights else None))
     gaze_cfg = GazeConfig(width=cfg.width, height=cfg.height)
     per: dict[str, dict[str, Any]] = {}
     with Simulator(SimConfig(width=cfg.width, height=cfg.height)) as sim:
@@ -258,14 +259,17 @@ def format_table(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="r1det bench naming", description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="3 objects (the e2e test's), 40 teaching frames, 3 s of questions")
+    p.add_argument("--quick", action="store_true",
+                   help="3 objects (the e2e test's), 40 teaching frames, 3 s of questions")
     p.add_argument("--objects", type=int, help="the first N test objects (default 21)")
     p.add_argument("--train-frames", type=int, help="samples per object (default 150)")
     p.add_argument("--teach-seed", type=int, help="object k is taught with scene seed S+k (default 0)")
     p.add_argument("--test-seed", type=int, help="object k is named with scene seed S+k (default 100)")
-    p.add_argument("--window", type=float, help="seconds of detections an answer is drawn from (default 1; 0: one frame)")
+    p.add_argument("--window", type=float,
+                   help="seconds of detections an answer is drawn from (default 1; 0: one frame)")
     p.add_argument("--boxes", choices=["blob", "gt"], help="teach from the blobber's boxes (default) or the true ones")
-    p.add_argument("--head", choices=["home", "object"], help="head while naming: the gaze's home (default) or on the object")
+    p.add_argument("--head", choices=["home", "object"],
+                   help="head while naming: the gaze's home (default) or on the object")
     p.add_argument("--threads", type=int, help="torch CPU threads (default 2)")
     p.add_argument("--weights", help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -279,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
                                "threads": a.threads}.items() if v is not None}
     try:
         cfg = NamingBenchConfig.quick(**given) if a.quick else NamingBenchConfig(**given)
-        scfg = build_config(DetectorServiceConfig, {**config_to_dict(DetectorServiceConfig()), **parse_overrides(a.set)})
+        defaults = config_to_dict(DetectorServiceConfig())
+        scfg = build_config(DetectorServiceConfig, {**defaults, **parse_overrides(a.set)})
     except (ValueError, TypeError, KeyError) as e:
         p.error(str(e))
     load_before = os.getloadavg()

@@ -1,8 +1,8 @@
 """The manager's behaviour: a sentence in, the other modules commanded, what the robot says out.
 
 :class:`Dialogue` is the model of the state machine (``fsm/manager.toml``): its methods are the guards
-and actions the file names. It reaches the other modules (its peers, the table :data:`PEERS`) only through an injected :class:`Services`
-object (in the module: one RPC client per peer) and reads
+and actions the file names. It reaches the other modules (its peers, the table :data:`PEERS`) only
+through an injected :class:`Services` object (in the module: one RPC client per peer) and reads
 the detector's latest output through an injected ``detections()`` callable, so it is testable alone.
 
 Replies: :class:`Reply` ``ok`` is True when the robot did what was asked or answered the question
@@ -100,7 +100,8 @@ class DialogueConfig:
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
             raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.centre_radius < 0 or self.answer_window < 0 or self.max_age <= 0 or self.poll_period < 0 or self.train_timeout <= 0:
+        if (self.centre_radius < 0 or self.answer_window < 0 or self.max_age <= 0 or self.poll_period < 0
+                or self.train_timeout <= 0):
             raise ValueError("centre_radius, answer_window and poll_period must be >= 0; max_age and train_timeout > 0")
         if self.max_poll_failures < 1:
             raise ValueError(f"max_poll_failures must be >= 1, got {self.max_poll_failures}")
@@ -119,6 +120,9 @@ class Dialogue:
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
         clock: wall-clock seconds (compared with detection stamps; ``time.time``).
     """
+
+    #: fires an event of the state machine; added to the model by ``transitions`` (see :func:`build_machine`)
+    trigger: Callable[..., bool]
 
     def __init__(self, services: Services, detections: Callable[[], Detections | None] = lambda: None,
                  config: DialogueConfig = DialogueConfig(), grammar: Grammar | None = None,
@@ -280,7 +284,7 @@ class Dialogue:
 
     def announce_learned(self, **_) -> None:
         label, self.training = self.training, None
-        if self.known is not None and label not in self.known:
+        if self.known is not None and label is not None and label not in self.known:
             self.known.append(label)
         self._ask("gaze", "home", required=False)
         self._ok("learned", label)
@@ -348,7 +352,7 @@ class Dialogue:
         dets = self._fresh()
         place = None
         if dets is not None:
-            width, _ = dets.size or (self.config.width, self.config.height)
+            width = (dets.size or (self.config.width, self.config.height))[0]
             place = locate(dets.boxes, dets.scores, dets.labels, label, width)
         if place is None:
             self._ok("cannot_see", label)

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from r1det.bus import Bottle, Detections, RpcError
+from r1det.bus.ports import InPort, OutPort
 from r1det.config import library_config
 from r1det.manager.dialogue import PEERS, Dialogue, DialogueConfig, Reply, ServiceError
 from r1det.manager.grammar import Grammar
@@ -70,7 +71,8 @@ class BusServices:
 
     def call(self, peer: str, command: str) -> str:
         try:
-            return self.clients[peer].call(command, self.cfg.poll_timeout if command == "status" else self.cfg.rpc_timeout)
+            timeout = self.cfg.poll_timeout if command == "status" else self.cfg.rpc_timeout
+            return self.clients[peer].call(command, timeout)
         except RpcError as e:
             raise ServiceError(str(e)) from None
 
@@ -78,7 +80,12 @@ class BusServices:
 class ManagerModule(Module):
     kind = "manager"
     Config = ManagerModuleConfig
-    COMMANDS: dict[str, str] = {}  # the grammar's sentences, added per instance in all_commands()
+    COMMANDS: ClassVar[dict[str, str]] = {}  # the grammar's sentences are added per instance in all_commands()
+    config: ManagerModuleConfig
+    # the ports of ports(), opened as attributes by the runtime
+    cmd_in: InPort[Bottle]
+    dets_in: InPort[Detections]
+    speak_out: OutPort
     SETTINGS = ("centre_radius", "max_age", "poll_period", "max_poll_failures", "train_timeout", "rpc_timeout",
                 "poll_timeout")
 
@@ -86,7 +93,8 @@ class ManagerModule(Module):
     def ports(cls, cfg: ManagerModuleConfig) -> tuple[PortSpec, ...]:
         return (PortSpec("cmd_in", cfg.cmd, "in", Bottle, strict=True, doc="sentences, spoken or typed (none lost)"),
                 PortSpec("dets_in", cfg.dets, "in", Detections,
-                         doc="the detector's output (connect `/detection/dets:o`), for \"what is this\" / \"where is the X\""),
+                         doc="the detector's output (connect `/detection/dets:o`), "
+                             "for \"what is this\" / \"where is the X\""),
                 PortSpec("speak_out", cfg.speak, "out", Bottle, strict=True,
                          doc="everything the robot says (one string): replies and announcements"))
 
@@ -97,12 +105,13 @@ class ManagerModule(Module):
         self.latest: Detections | None = None
         self.recent: deque[Detections] = deque(maxlen=64)  # detections of frames, for "what is this"
         self.sentences = 0
-        self.dialogue = Dialogue(BusServices(self.node, cfg), self.latest_detections, dcfg, self.grammar,
+        self.services = BusServices(self.node, cfg)
+        self.dialogue = Dialogue(self.services, self.latest_detections, dcfg, self.grammar,
                                  MachineSpec.load(cfg.machine or None), recent=self.recent_detections)
 
     def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
         self.dialogue.config = library_config(DialogueConfig, new)
-        self.dialogue.services.cfg = new  # the timeouts
+        self.services.cfg = new  # the timeouts
 
     def latest_detections(self) -> Detections | None:
         msg = self.dets_in.read(timeout=0)
@@ -151,4 +160,4 @@ class ManagerModule(Module):
 
     def status(self) -> dict[str, Any]:
         return {**self.dialogue.status(), "sentences": self.sentences,
-                "services": {k: c.name for k, c in self.dialogue.services.clients.items()}}
+                "services": {k: c.name for k, c in self.services.clients.items()}}

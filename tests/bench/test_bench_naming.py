@@ -35,7 +35,8 @@ def test_quick_run_writes_every_field(weights, tmp_path, capsys):
         assert t["learned"] and t["samples"] == 4 and len(t["ious"]) == 4
         assert t["frames_rendered"] >= 7  # one box in two frames: 4 samples span at least 7 frames
         assert all(0.0 <= v <= 1.0 for v in t["ious"]) and 0.0 <= t["iou0.7_frac"] <= 1.0
-        assert 0.0 <= n["accuracy"] <= 1.0 and len(n["e2e_answers"]) == 3  # questions at 2, 3, 4 s (the last frame scored is at 4.93 s)
+        # questions at 2, 3, 4 s (the last frame scored is at 4.93 s)
+        assert 0.0 <= n["accuracy"] <= 1.0 and len(n["e2e_answers"]) == 3
         assert len(n["answers"]) == len(n["frame_labels"]) - 14  # answers from the 2nd second on
     tot = r["total"]
     assert tot["learned"] == 2 and 0 <= tot["e2e_named"] <= 2 and 0.0 <= tot["accuracy"] <= 1.0

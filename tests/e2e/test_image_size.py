@@ -11,8 +11,8 @@ import pytest
 
 from r1det.boxes import centre
 from r1det.bus import Detections
-from tests.helpers import wait_until
 from tests.e2e.demo_app import launch_demo, status
+from tests.helpers import wait_until
 
 W, H = 640, 480
 TRAIN_FRAMES = 60

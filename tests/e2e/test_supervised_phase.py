@@ -56,7 +56,8 @@ def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)
     detector = node.rpc_client("/detection/rpc", timeout=30)
-    objects = [line.split()[0] for line in sim.call("objects").splitlines()[1:] if line.split()[2:] == ["test", "0"]][:3]
+    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
+    objects = [words[0] for words in catalog if words[2:] == ["test", "0"]][:3]
     assert len(objects) == 3
 
     # nothing learned yet (asked until the detector's first detections have reached the manager)
@@ -71,7 +72,8 @@ def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart
     # detections stream, drawn images too, each with the seq of its frame
     dets = node.in_port("/t/dets:i", Detections, connect=["/detection/dets:o"])
     drawn = node.in_port("/t/img:i", Image, connect=["/detection/img:o"])
-    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, 20, what="detections")
+    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, 20,
+                     what="detections")
     assert msg.classes == objects
     assert wait_until(lambda: drawn.read(timeout=0.5), 20, what="drawn image").data.shape == (240, 320, 3)
 
@@ -82,7 +84,8 @@ def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart
     gone = objects[0]
     assert manager.call(f"forget the {gone.replace('_', ' ')}") == f"ok Ok, I forgot the {gone.replace('_', ' ')}"
     assert status(detector)["classes"] == objects[1:]
-    assert manager.call(f"where is the {gone.replace('_', ' ')}").startswith(f"fail I don't know the {gone.replace('_', ' ')}")
+    spoken = gone.replace('_', ' ')
+    assert manager.call(f"where is the {spoken}").startswith(f"fail I don't know the {spoken}")
 
     # garbage on the detector's ports is dropped and counted, never a crash
     before = status(detector)["dropped_bad"]

@@ -11,19 +11,19 @@ from r1det.manager.machine import MachineSpec, build_machine
 from tests.helpers import Clock
 from tests.manager.fakes import RecordingServices
 
-I, S, W = "inference", "supervised_train", "weakly_supervised_train"
+IN, S, W = "inference", "supervised_train", "weakly_supervised_train"
 EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",
           "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
           "detector_lost"]
 # state -> event -> (state after, ok)
 TABLE = {
-    I: {"train": (S, True), "forget": (I, True), "forget_all": (I, True), "explore": (W, True),
-        "stop_refinement": (I, False), "what_is_this": (I, True), "where_is": (I, True), "look_at": (I, True),
-        "look_around": (I, True), "go_home": (I, True), "goodbye": (I, True), "training_finished": (I, False),
-        "refinement_finished": (I, False), "detector_lost": (I, False)},
-    S: {**{e: (S, False) for e in EVENTS}, "training_finished": (I, True), "detector_lost": (I, False)},
-    W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (I, True), "refinement_finished": (I, True),
-        "detector_lost": (I, False)},
+    IN: {"train": (S, True), "forget": (IN, True), "forget_all": (IN, True), "explore": (W, True),
+         "stop_refinement": (IN, False), "what_is_this": (IN, True), "where_is": (IN, True), "look_at": (IN, True),
+         "look_around": (IN, True), "go_home": (IN, True), "goodbye": (IN, True), "training_finished": (IN, False),
+         "refinement_finished": (IN, False), "detector_lost": (IN, False)},
+    S: {**{e: (S, False) for e in EVENTS}, "training_finished": (IN, True), "detector_lost": (IN, False)},
+    W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (IN, True), "refinement_finished": (IN, True),
+        "detector_lost": (IN, False)},
 }
 
 
@@ -34,7 +34,7 @@ def make_dialogue():
     return Dialogue(RecordingServices(), lambda: dets, clock=clock)
 
 
-@pytest.mark.parametrize("state", [I, S, W])
+@pytest.mark.parametrize("state", [IN, S, W])
 @pytest.mark.parametrize("event", EVENTS)
 def test_transition_table(state, event):
     d = make_dialogue()
@@ -47,7 +47,7 @@ def test_transition_table(state, event):
 
 def test_table_covers_every_trigger_of_the_file():
     assert set(EVENTS) == set(MachineSpec.load().triggers)
-    assert MachineSpec.load().initial == I == make_dialogue().state
+    assert MachineSpec.load().initial == IN == make_dialogue().state
 
 
 def test_refusals_say_why():

@@ -64,7 +64,8 @@ class DetectorServiceConfig:
 
     def __post_init__(self) -> None:
         if min(self.train_frames, self.train_timeout, self.train_stride, self.frame_buffer, self.refine_buffer) <= 0:
-            raise ValueError("train_frames, train_timeout, train_stride, frame_buffer and refine_buffer must be positive")
+            raise ValueError("train_frames, train_timeout, train_stride, frame_buffer and refine_buffer "
+                             "must be positive")
 
 
 @dataclass
@@ -107,8 +108,9 @@ class DetectorService:
 
     COMMANDS = HELP
 
-    def __init__(self, detector: OnlineDetector, store: ModelStore, config: DetectorServiceConfig = DetectorServiceConfig(),
-                 outputs: Outputs | None = None, clock: Callable[[], float] = time.monotonic,
+    def __init__(self, detector: OnlineDetector, store: ModelStore,
+                 config: DetectorServiceConfig = DetectorServiceConfig(), outputs: Outputs | None = None,
+                 clock: Callable[[], float] = time.monotonic,
                  states: DetectorSpec | None = None) -> None:
         self.detector = detector
         self.store = store
@@ -161,7 +163,8 @@ class DetectorService:
             teaching.add_box(image_seq, box)
             self._check_collected(teaching)
 
-    def on_annotation(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None) -> bool:
+    def on_annotation(self, image_seq: int, boxes: np.ndarray, labels: list[str],
+                      image: np.ndarray | None = None) -> bool:
         """Boxes and labels given for a frame offered in the refine state; False if it cannot be used."""
         with self._lock:
             if not self._states.offers or self._refinement is None:
@@ -185,7 +188,8 @@ class DetectorService:
         newest frame, or extract a batch of teaching frames. False if idle."""
         with self._lock:
             self._check_timeout()
-            if self._job is None and self._annotated_batch() is None and (self._latest is None or not self._states.scores):
+            idle = self._job is None and self._annotated_batch() is None
+            if idle and (self._latest is None or not self._states.scores):
                 self._wake.wait(timeout)  # woken by a frame, an annotation, a finished collection or a command
             job = self._job  # stays visible (busy) until done
             refinement = self._annotated_batch()

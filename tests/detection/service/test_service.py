@@ -14,7 +14,6 @@ from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.service import DetectorService, DetectorServiceConfig, Outputs
 from r1det.detection.service.store import ModelStore, check_name
 from r1det.detection.service.teaching import Collector, FrameBuffer
-from r1det.module import Module
 from r1det.modules.detector import draw_detections
 from tests.detection.fakes import CONFIG, draw, fitted_extractor
 from tests.helpers import Clock, run_until, wait_until
