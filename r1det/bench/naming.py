@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from r1det.boxes import pair_iou
-from r1det.detection.service.service import DetectorServiceConfig
+from r1det.detection.service.config import DetectorServiceConfig
 
 IOU_GOOD = 0.7
 TEACHING_KEYS = ("min_box_px", "train_stride", "frame_buffer")  # the DetectorServiceConfig fields the bench uses

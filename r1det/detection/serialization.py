@@ -15,8 +15,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-import torch
-
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_save", "load_checked"]
 
 
@@ -54,6 +52,8 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 
 def atomic_save(payload: dict[str, object], path: str | os.PathLike[str]) -> Path:
     """``torch.save`` payload to path atomically (see :func:`atomic_write`)."""
+    import torch  # here, not at the top: the store and the module configs import this file without torch
+
     return atomic_write(path, lambda fh: torch.save(payload, fh))
 
 
@@ -67,6 +67,8 @@ def load_checked(path: str | os.PathLike[str], kind: str, version: int) -> dict[
     Raises:
         FileNotFoundError if missing; ValueError if corrupted, of another kind or version.
     """
+    import torch  # see atomic_save
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no {kind} file at {path}")

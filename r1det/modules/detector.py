@@ -25,7 +25,8 @@ from r1det.bus import Annotation, Detections, Image, InPort, OutPort
 from r1det.bus.config import data_home
 from r1det.config import library_config
 from r1det.detection.online.config import OnlineDetectorConfig
-from r1det.detection.service.service import DetectorService, DetectorServiceConfig
+from r1det.detection.service.commands import HELP
+from r1det.detection.service.config import DetectorServiceConfig
 from r1det.drawing import class_color, draw_labelled_boxes
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
@@ -89,7 +90,7 @@ class DetectorModule(Module):
     drawn_out: OutPort
     refine_img_out: OutPort
     refine_pred_out: OutPort
-    COMMANDS = DetectorService.COMMANDS
+    COMMANDS = HELP
     SETTINGS = ("train_frames", "train_timeout", "score_threshold", "nms_iou", "max_detections", "autosave_dataset")
 
     @classmethod
@@ -121,7 +122,7 @@ class DetectorModule(Module):
 
         from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor
         from r1det.detection.online.detector import OnlineDetector
-        from r1det.detection.service.service import Outputs
+        from r1det.detection.service.service import DetectorService, Outputs
         from r1det.detection.service.store import ModelStore
 
         cfg = self.config

@@ -30,6 +30,7 @@ import numpy as np
 from r1det.detection.online.detector import DetectionResult, OnlineDetector
 from r1det.detection.service import persistence
 from r1det.detection.service.commands import HELP, DetectorCommand, parse
+from r1det.detection.service.config import DetectorServiceConfig
 from r1det.detection.service.refinement import RefinementSession
 from r1det.detection.service.states import DetectorSpec, DetectorStates
 from r1det.detection.service.store import ModelStore
@@ -37,35 +38,6 @@ from r1det.detection.service.teaching import FrameBuffer
 from r1det.detection.service.teaching_session import TeachingSession, TrainRecord
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class DetectorServiceConfig:
-    """Settings of the detector's behaviour.
-
-    train_frames: frames collected per ``train`` (150 in the paper). train_timeout: seconds to collect them.
-    min_box_px: blob boxes with a side below this (pixels) are not used for training.
-    train_stride: one blob box in this many frames is used, so that ``train_frames`` samples span
-        ``train_frames * train_stride`` frames of the teacher's motion (see ``box_gate.py``).
-    frame_buffer: RGB frames kept to pair with late boxes. refine_buffer: frames offered for annotation kept.
-    autoload: reload the ``last`` model (and dataset, if one was saved) at start.
-    autosave_dataset: also save the dataset as ``last`` after each change (150 MB per class in float16:
-        off by default; ``save dataset <name>`` saves it on demand).
-    """
-
-    train_frames: int = 150
-    train_timeout: float = 60.0
-    min_box_px: float = 8.0
-    train_stride: int = 3
-    frame_buffer: int = 90
-    refine_buffer: int = 600
-    autoload: bool = True
-    autosave_dataset: bool = False
-
-    def __post_init__(self) -> None:
-        if min(self.train_frames, self.train_timeout, self.train_stride, self.frame_buffer, self.refine_buffer) <= 0:
-            raise ValueError("train_frames, train_timeout, train_stride, frame_buffer and refine_buffer "
-                             "must be positive")
 
 
 @dataclass
@@ -109,12 +81,12 @@ class DetectorService:
     COMMANDS = HELP
 
     def __init__(self, detector: OnlineDetector, store: ModelStore,
-                 config: DetectorServiceConfig = DetectorServiceConfig(), outputs: Outputs | None = None,
+                 config: DetectorServiceConfig | None = None, outputs: Outputs | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  states: DetectorSpec | None = None) -> None:
         self.detector = detector
         self.store = store
-        self.config = config
+        self.config = config or DetectorServiceConfig()
         self.outputs = outputs or Outputs()
         self.clock = clock
         self.last_trained = ""
@@ -125,7 +97,7 @@ class DetectorService:
         self.predict_ms = 0.0
         self.annotations = 0
         self._states = DetectorStates(states)
-        self._buffer = FrameBuffer(config.frame_buffer)
+        self._buffer = FrameBuffer(self.config.frame_buffer)
         self._teaching: TeachingSession | None = None      # from `train <label>` until trained or timed out
         self._refinement: RefinementSession | None = None  # from `start refinement` to `stop refinement`
         self._job: _Job | None = None                      # set while the worker runs it (busy)
@@ -133,7 +105,7 @@ class DetectorService:
         self._lock = threading.Lock()        # states, latest frame, sessions, job
         self._det_lock = threading.Lock()    # the detector
         self._wake = threading.Condition(self._lock)
-        if config.autoload:
+        if self.config.autoload:
             self.last_error = persistence.autoload(detector, store)
 
     @property

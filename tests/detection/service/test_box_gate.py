@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from r1det.detection.service.box_gate import BoxGate
-from r1det.detection.service.service import DetectorServiceConfig
+from r1det.detection.service.config import DetectorServiceConfig
 from r1det.detection.service.teaching import Collector, FrameBuffer
 
 
