@@ -286,7 +286,8 @@ class Dialogue:
         label, self.training = self.training, None
         if self.known is not None and label is not None and label not in self.known:
             self.known.append(label)
-        self._ask("gaze", "home", required=False)
+        # the gaze keeps tracking the blob: the person still holds the object, and "what is this" about it
+        # is answered at the image centre (measured: `r1det bench naming --head`, docs/benchmarks.md)
         self._ok("learned", label)
 
     def announce_not_learned(self, **_) -> None:

@@ -47,7 +47,7 @@ def test_training_asks_detector_and_gaze_then_polls_until_done(rig):
     d.poll()
     assert d.state == "inference" and d.training is None
     assert d.take_spoken() == ["Let me have a look at the mug", "Excellent, now I know the mug"]
-    assert s.sent("gaze") == ["track-blob", "home"] and d.known == ["mug"]
+    assert s.sent("gaze") == ["track-blob"] and d.known == ["mug"]  # still looking at the object in the hand
 
 
 def test_training_that_ends_with_another_label_is_reported(rig):

@@ -95,7 +95,7 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
     assert status(detector)["last_trained"] == obj and status(detector)["classes"] == [obj]
     worker = status(detector)["workers"]["detector"]  # the runtime's worker scores and trains
     assert worker["running"] and worker["steps"] > 0 and worker["errors"] == 0
-    assert status(gaze)["mode"] == "home"
+    assert status(gaze)["mode"] == "track-blob"  # still looking at the object in the hand
 
     # exploring needs the explorer too: it is absent, so the refinement is undone and the state stays
     reply = manager.call("explore the table")
