@@ -19,22 +19,9 @@ from r1det.bench.detector_data import HandheldSpec, frames_per_motion
 from r1det.bench.detector_eval import keep_labels, score, top1_breakdown
 from r1det.bench.detector_report import speedup_verdict
 from r1det.detection.offline.extractor import FeatureExtractor
-from r1det.detection.offline.feature_stats import PretrainNormalizer
-from r1det.detection.offline.stage import OfflineStage
-from r1det.detection.offline.weights import save_stage
 from r1det.detection.pretrain.data import LabelledFrame, synthetic_frames
 
 torch.set_num_threads(2)
-
-
-@pytest.fixture(scope="module")
-def weights(tmp_path_factory):
-    """A random off-line stage in the shipped file format."""
-    torch.manual_seed(0)
-    stage = OfflineStage(["a", "b", "c"])
-    path = tmp_path_factory.mktemp("weights") / "offline_stage.pt"
-    save_stage(path, stage, PretrainNormalizer.from_stats(torch.zeros(stage.feature_dim), 5.0), {"test": True})
-    return path
 
 
 @pytest.fixture(scope="module")
