@@ -7,6 +7,14 @@ from collections.abc import Iterator
 
 from r1det.launcher import Launcher, load_manifest
 
+#: Seconds allowed to learn one object (the detector's and the manager's ``train_timeout``, and the tests'
+#: wait). A budget that only catches a hang, never a speed check (speed is ``r1det bench``'s): idle, an
+#: object is learned in about 20 s; with other work on both cores the simulator renders 3-4 times slower,
+#: and the 60 s default timed the teaching out once (150 frames at stride 3 are 450 rendered frames).
+LEARN_BUDGET = 300.0
+#: Seconds allowed for a stream to start flowing (first detections, a drawn image), on a loaded machine.
+FLOW_BUDGET = 60.0
+
 
 def status(client) -> dict:
     """A module's ``status`` reply as a dict."""

@@ -11,7 +11,7 @@ import pytest
 
 from r1det.boxes import centre
 from r1det.bus import Detections
-from tests.e2e.demo_app import launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, launch_demo, status
 from tests.helpers import wait_until
 
 W, H = 640, 480
@@ -21,8 +21,8 @@ TRAIN_FRAMES = 60
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
     yield from launch_demo(bus, tmp_path, monkeypatch, sim={"width": W, "height": H},
-                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0},
-                           manager={"poll_period": 0.2, "train_timeout": 120.0})
+                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
+                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET})
 
 
 def test_teach_and_name_one_object_at_640x480(app, node):
@@ -40,10 +40,10 @@ def test_teach_and_name_one_object_at_640x480(app, node):
         m = blobs.read(timeout=0.5)
         return m is not None and (m.width, m.height) == (W, H) and math.dist(centre(m.boxes[0]), (319.5, 239.5)) < 40
     wait_until(centred, 30, 0, what="the gaze centring the blob in the 640x480 image")
-    wait_until(lambda: status(manager)["state"] == "inference", 150, 0.2, what=f"learning {obj}")
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {obj}")
     assert status(manager)["last_reply"] == f"ok Excellent, now I know the {spoken}"
 
-    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, 20,
+    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, FLOW_BUDGET,
                      what="detections")
     assert (msg.width, msg.height) == (W, H) and msg.classes == [obj]
     # shown again in another motion, the head following it: after teaching the gaze goes home, where the

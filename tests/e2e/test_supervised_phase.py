@@ -12,7 +12,7 @@ import time
 import pytest
 
 from r1det.bus import Detections, Image, names
-from tests.e2e.demo_app import launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, launch_demo, status
 from tests.helpers import wait_until
 
 TRAIN_FRAMES = 150  # as in the paper and the demo
@@ -20,8 +20,9 @@ TRAIN_FRAMES = 150  # as in the paper and the demo
 
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
-    yield from launch_demo(bus, tmp_path, monkeypatch, detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0},
-                           manager={"poll_period": 0.2, "train_timeout": 120.0})
+    yield from launch_demo(bus, tmp_path, monkeypatch,
+                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
+                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET})
 
 
 def taught(manager, sim, obj: str, motion: str, seed: int) -> str:
@@ -29,7 +30,7 @@ def taught(manager, sim, obj: str, motion: str, seed: int) -> str:
     time.sleep(0.5)  # the gaze finds the blob
     spoken = obj.replace("_", " ")
     assert manager.call(f"have a look at this {spoken}") == f"ok Let me have a look at the {spoken}"
-    wait_until(lambda: status(manager)["state"] == "inference", 150, 0.2, what=f"learning {obj}")
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {obj}")
     return status(manager)["last_reply"]
 
 
@@ -61,7 +62,8 @@ def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart
     assert len(objects) == 3
 
     # nothing learned yet (asked until the detector's first detections have reached the manager)
-    wait_until(lambda: manager.call("what is this") == "ok I don't know", 30, 0.5, what="detections reach the manager")
+    wait_until(lambda: manager.call("what is this") == "ok I don't know", FLOW_BUDGET, 0.5,
+               what="detections reach the manager")
     for k, obj in enumerate(objects):
         spoken = obj.replace("_", " ")
         assert taught(manager, sim, obj, "mixed", k) == f"ok Excellent, now I know the {spoken}"
@@ -72,10 +74,10 @@ def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart
     # detections stream, drawn images too, each with the seq of its frame
     dets = node.in_port("/t/dets:i", Detections, connect=["/detection/dets:o"])
     drawn = node.in_port("/t/img:i", Image, connect=["/detection/img:o"])
-    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, 20,
+    msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, FLOW_BUDGET,
                      what="detections")
     assert msg.classes == objects
-    assert wait_until(lambda: drawn.read(timeout=0.5), 20, what="drawn image").data.shape == (240, 320, 3)
+    assert wait_until(lambda: drawn.read(timeout=0.5), FLOW_BUDGET, what="drawn image").data.shape == (240, 320, 3)
 
     for k, obj in enumerate(objects):
         replies = answers(manager, sim, obj, 100 + k)
