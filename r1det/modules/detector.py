@@ -161,7 +161,7 @@ class DetectorModule(Module):
 
     def _on_annotation(self, msg: Annotation) -> None:
         image = msg.image.data if msg.image is not None and msg.image.encoding == "rgb8" else None
-        self.service.on_annotation(msg.image_seq, msg.boxes, msg.labels, image)
+        self.service.on_annotation(msg.image_seq, msg.boxes, msg.labels, image, msg.annotator)
 
     # ------------------------------------------------------------ service -> ports (worker and RPC threads)
     def _publish_dets(self, image_seq: int, stamp: float, dets, classes: list[str]) -> None:

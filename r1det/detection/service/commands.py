@@ -28,6 +28,11 @@ HELP = {
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
+def valid_label(label: object) -> bool:
+    """True for a class name the detector takes: 1-64 letters, digits, '_', '.' or '-', first a letter or digit."""
+    return isinstance(label, str) and _LABEL.fullmatch(label) is not None
+
+
 @dataclass(frozen=True)
 class DetectorCommand:
     """A well-formed command: ``event`` (a trigger of ``fsm/detector.toml``) and its words.
@@ -47,7 +52,7 @@ def parse(words: list[Any]) -> DetectorCommand | str | None:
     if head == "train":
         if len(w) != 2:
             return "fail usage: train <label>"
-        if not _LABEL.match(w[1]):
+        if not valid_label(w[1]):
             return f"fail invalid label {w[1]!r}: use 1-64 letters, digits, '_', '.' or '-'"
         return DetectorCommand("train", (w[1],))
     if head == "forget":

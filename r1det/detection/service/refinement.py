@@ -14,9 +14,33 @@ import numpy as np
 
 from r1det.detection.online.dataset import Frame
 from r1det.detection.online.detector import OnlineDetector
+from r1det.detection.service.commands import valid_label
 
 #: One annotated frame: (image uint8 [H, W, 3], [(label, box float32 [4] xyxy pixels), ...]).
 Sample = tuple[np.ndarray, list[tuple[str, np.ndarray]]]
+
+#: Pixels a box may reach outside the image before the annotation is refused (it is clipped to the image).
+BOX_MARGIN_PX = 2.0
+#: Boxes with a side shorter than this (pixels, after clipping) are refused.
+MIN_BOX_SIDE_PX = 2.0
+#: Why an annotation is refused (the status's ``refused`` counts these).
+REFUSALS = ("not_refining", "unknown_frame", "bad_label", "box_outside", "box_too_small", "bad_image")
+
+
+def check_annotation(boxes: np.ndarray, labels: list[str], width: int, height: int) -> tuple[np.ndarray, str | None]:
+    """Boxes float32 [K, 4] xyxy pixels clipped to a ``width`` x ``height`` image, or the refusal reason
+    (one of :data:`REFUSALS`): a label the detector could not learn (``train``'s rule), a box reaching more
+    than :data:`BOX_MARGIN_PX` outside the image or with a side under :data:`MIN_BOX_SIDE_PX`."""
+    b = np.asarray(boxes, np.float32).reshape(-1, 4)
+    if len(b) != len(labels) or not all(valid_label(lab) for lab in labels):
+        return b, "bad_label"
+    if not np.isfinite(b).all() or (b[:, :2] < -BOX_MARGIN_PX).any() or (b[:, 2] > width + BOX_MARGIN_PX).any() \
+            or (b[:, 3] > height + BOX_MARGIN_PX).any():
+        return b, "box_outside"
+    b = np.clip(b, 0, [width, height, width, height]).astype(np.float32)
+    if ((b[:, 2] - b[:, 0]) < MIN_BOX_SIDE_PX).any() or ((b[:, 3] - b[:, 1]) < MIN_BOX_SIDE_PX).any():
+        return b, "box_too_small"
+    return b, None
 
 
 class OfferedFrames:
@@ -50,6 +74,7 @@ class RefinementSession:
     def __init__(self, capacity: int) -> None:
         self._offered = OfferedFrames(capacity)
         self._samples: OrderedDict[int, Sample] = OrderedDict()  # by image seq, in order of first annotation
+        self._annotator: dict[int, str] = {}                       # who gave each frame's (last) annotation
         self._prepared: dict[int, Frame] = {}                      # extracted samples, by image seq
         self._lock = threading.Lock()
 
@@ -58,18 +83,34 @@ class RefinementSession:
         with self._lock:
             self._offered.put(seq, image)
 
-    def annotate(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None) -> bool:
-        """Boxes [K, 4] and K labels for frame ``image_seq`` (its image given, or one offered); False if
-        neither. A frame annotated again replaces its annotation."""
+    def annotate(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None,
+                 annotator: str = "") -> str | None:
+        """Boxes [K, 4] (xyxy pixels) and K labels for frame ``image_seq`` (its image given, or one offered),
+        given by ``annotator``. None if kept, else why not (one of :data:`REFUSALS`). A frame annotated again
+        replaces its annotation."""
         with self._lock:
             if image is None:
                 image = self._offered.get(image_seq)
             if image is None:
-                return False
-            pairs = [(str(label), np.asarray(b, np.float32)) for b, label in zip(boxes, labels)]
+                return "unknown_frame"
+            if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+                return "bad_image"
+            clipped, refused = check_annotation(boxes, list(labels), image.shape[1], image.shape[0])
+            if refused is not None:
+                return refused
+            pairs = [(str(label), b) for b, label in zip(clipped, labels)]
             self._samples[image_seq] = (image, pairs)
+            self._annotator[image_seq] = annotator or "unknown"
             self._prepared.pop(image_seq, None)
-            return True
+            return None
+
+    def by_annotator(self) -> dict[str, int]:
+        """Annotated frames per annotator (``self``, ``tracker``, ``teacher``, ``human:<name>``...)."""
+        with self._lock:
+            counts: dict[str, int] = {}
+            for who in self._annotator.values():
+                counts[who] = counts.get(who, 0) + 1
+            return counts
 
     def pending(self) -> int:
         """Annotated frames whose features are not extracted yet."""
@@ -112,3 +153,8 @@ class RefinementSession:
         """Frames offered and annotated (the status's ``refine`` field, less the running total)."""
         with self._lock:
             return {"offered": len(self._offered), "annotated": len(self._samples)}
+
+
+def human_images(by: dict[str, int]) -> int:
+    """Frames of ``by`` (annotator -> frames) annotated by a person: everyone but ``self`` and ``tracker``."""
+    return sum(n for who, n in by.items() if who not in ("self", "tracker"))

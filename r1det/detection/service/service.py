@@ -31,7 +31,7 @@ from r1det.detection.online.detector import DetectionResult, OnlineDetector
 from r1det.detection.service import persistence
 from r1det.detection.service.commands import HELP, DetectorCommand, parse
 from r1det.detection.service.config import DetectorServiceConfig
-from r1det.detection.service.refinement import RefinementSession
+from r1det.detection.service.refinement import REFUSALS, RefinementSession, human_images
 from r1det.detection.service.states import DetectorSpec, DetectorStates
 from r1det.detection.service.store import ModelStore
 from r1det.detection.service.teaching import FrameBuffer
@@ -96,10 +96,15 @@ class DetectorService:
         self.frames_scored = 0
         self.predict_ms = 0.0
         self.annotations = 0
+        self.refused: dict[str, int] = dict.fromkeys(REFUSALS, 0)  # annotations refused, by reason
+        self.last_refinement: dict[str, Any] | None = None         # what the last update added
+        self.rounds = 0                                             # refinement updates finished
         self._states = DetectorStates(states)
         self._buffer = FrameBuffer(self.config.frame_buffer)
         self._teaching: TeachingSession | None = None      # from `train <label>` until trained or timed out
         self._refinement: RefinementSession | None = None  # from `start refinement` to `stop refinement`
+        self._closing: RefinementSession | None = None     # after `stop refinement`, for `refine_grace` s
+        self._grace_until = 0.0
         self._job: _Job | None = None                      # set while the worker runs it (busy)
         self._latest: tuple[int, float, np.ndarray] | None = None
         self._lock = threading.Lock()        # states, latest frame, sessions, job
@@ -136,16 +141,22 @@ class DetectorService:
             self._check_collected(teaching)
 
     def on_annotation(self, image_seq: int, boxes: np.ndarray, labels: list[str],
-                      image: np.ndarray | None = None) -> bool:
-        """Boxes and labels given for a frame offered in the refine state; False if it cannot be used."""
+                      image: np.ndarray | None = None, annotator: str = "") -> bool:
+        """Boxes [K, 4] (xyxy pixels) and K labels given by ``annotator`` for a frame offered in the refine
+        state (or carried as ``image``), also within ``refine_grace`` s after ``stop refinement``. False if it
+        cannot be used: it is counted in the status's ``refine.refused`` by reason and logged."""
         with self._lock:
-            if not self._states.offers or self._refinement is None:
-                return False
-            if not self._refinement.annotate(image_seq, boxes, labels, image):
-                return False
-            self.annotations += 1
-            self._wake.notify_all()
-            return True
+            session = self._refinement if self._states.offers else None
+            if session is None and self._closing is not None and self.clock() < self._grace_until:
+                session = self._closing
+            why = "not_refining" if session is None else session.annotate(image_seq, boxes, labels, image, annotator)
+            if why is None:
+                self.annotations += 1
+                self._wake.notify_all()
+                return True
+            self.refused[why] += 1
+        log.info("annotation of frame %d by %s refused: %s (labels %s)", image_seq, annotator or "?", why, labels)
+        return False
 
     def _check_collected(self, teaching: TeachingSession) -> None:
         with self._lock:
@@ -160,6 +171,7 @@ class DetectorService:
         newest frame, or extract a batch of teaching frames. False if idle."""
         with self._lock:
             self._check_timeout()
+            self._check_grace()
             idle = self._job is None and self._annotated_batch() is None
             if idle and (self._latest is None or not self._states.scores):
                 self._wake.wait(timeout)  # woken by a frame, an annotation, a finished collection or a command
@@ -185,6 +197,12 @@ class DetectorService:
         """Under the lock: the refinement session if a full batch of its annotated frames awaits extraction."""
         r = self._refinement if self._states.offers else None
         return r if r is not None and r.pending() >= self.detector.config.extract_batch_size else None
+
+    def _check_grace(self) -> None:
+        """Under the lock: once ``refine_grace`` s have passed since ``stop refinement``, start the update."""
+        if self._closing is not None and self.clock() >= self._grace_until:
+            self._job = _Job("refine", refinement=self._closing)
+            self._closing = None
 
     def _check_timeout(self) -> None:
         """Under the lock: abort a teaching whose frames did not come within ``train_timeout``."""
@@ -243,8 +261,13 @@ class DetectorService:
             if job.teaching is not None and not error:
                 self.last_trained = label
                 self.history.append(job.teaching.record(train_s))
-            elif job.kind == "refine" and not error:
-                self.last_trained = ""
+            elif job.kind == "refine":
+                if not error:
+                    self.last_trained = ""
+                self.rounds += 1
+                by = job.refinement.by_annotator() if job.refinement is not None else {}
+                self.last_refinement = {"round": self.rounds, "images": sum(by.values()), "by": by,
+                                        "human": human_images(by), "error": error, "seconds": round(train_s, 2)}
         self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)  # the new class list
 
     # ------------------------------------------------------------------ commands (RPC thread)
@@ -311,7 +334,9 @@ class DetectorService:
             self._refinement = None
             if session is None or not n:
                 return "ok refinement stopped: no annotated frames, the model is unchanged"
-            self._job = _Job("refine", refinement=session)
+            # annotations still in flight (sent before the stop) are taken for refine_grace s, then the update
+            self._closing, self._grace_until = session, self.clock() + self.config.refine_grace
+            self._check_grace()
             self._wake.notify_all()
             return f"ok updating the model with {n} annotated frames"
 
@@ -352,11 +377,13 @@ class DetectorService:
             out: dict[str, Any] = {
                 "state": self._states.report, "last_trained": self.last_trained, "last_error": self.last_error,
                 "collecting": None if t is None else t.status(self.clock),
-                "busy": None if self._job is None else self._job.kind,
+                "busy": self._job.kind if self._job is not None else "refine" if self._closing is not None else None,
                 "frames_in": self.frames_in, "frames_scored": self.frames_scored,
                 "predict_ms": round(self.predict_ms, 1),
                 "refine": {**(r.status() if r is not None else {"offered": 0, "annotated": 0}),
-                           "annotations_total": self.annotations},
+                           "annotations_total": self.annotations, "refused": dict(self.refused),
+                           "by": r.by_annotator() if r is not None else {}},
+                "last_refinement": self.last_refinement,
                 "learned": [dataclasses.asdict(rec) for rec in self.history],
                 "data_dir": str(self.store.root),
             }

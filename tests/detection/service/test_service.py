@@ -272,7 +272,10 @@ def test_busy_replies_in_each_state_of_the_running_service(extractor, tmp_path):
     assert (st["state"], st["busy"], st["refine"]["annotated"]) == ("refine", "refine", 0)
     for words in (["train", "cup"], ["forget", "red"], ["start", "refinement"], ["save", "model", "m"]):
         assert svc.command(words) == "fail busy: refine in progress; wait until the state is inference"
-    assert not svc.on_annotation(400, boxes["red"][None], ["red"])  # annotations end with the round
+    assert svc.on_annotation(400, boxes["red"][None], ["red"])  # still in flight: taken within refine_grace
+    now[0] += svc.config.refine_grace
+    assert not svc.on_annotation(400, boxes["red"][None], ["red"])  # then annotations end with the round
+    assert svc.status()["refine"]["refused"]["not_refining"] == 1
     while svc.status()["state"] != "inference":
         svc.work(timeout=0.05)
     assert svc.command(["stop", "refinement"]) == "fail I am not refining now"
@@ -308,3 +311,43 @@ def test_annotated_frames_are_extracted_as_they_arrive(extractor, tmp_path):
     refined = [f for f in svc.detector.dataset.frames if f.source == "refine"]
     assert len(refined) == step + 1 and refined[0].gt_labels == ["green"]  # the replaced annotation, in its place
     assert svc.status()["classes"] == ["red", "green"] and svc.status()["last_error"] == ""
+
+
+def test_refinement_validates_counts_by_annotator_and_takes_late_annotations(extractor, tmp_path):
+    clock = Clock()
+    svc, out = make(extractor, tmp_path, clock=clock)
+    teach(svc, "red", 1, 0)
+    assert svc.command(["start", "refinement"]).startswith("ok refining")
+    rng = np.random.default_rng(3)
+    frames = {}
+    for seq in (800, 801, 802):
+        frames[seq] = draw("green", rng, others=("red",))
+        svc.on_image(seq, time.time(), frames[seq][0])
+        assert svc.work() and out.refined[-1] == seq
+    img, boxes = frames[800]
+    two = np.stack([boxes["green"], boxes["red"]])
+    assert svc.on_annotation(800, two, ["green", "red"], annotator="self")
+    assert svc.on_annotation(801, boxes["red"][None], ["red"], annotator="tracker")
+    # refused, counted by reason: never offered, labels a detector cannot learn, boxes off the image
+    assert not svc.on_annotation(999, two, ["green", "red"], annotator="teacher")
+    assert not svc.on_annotation(802, boxes["red"][None], ["red mug"], annotator="teacher")
+    assert not svc.on_annotation(802, np.array([[-30.0, 0, 10, 10]]), ["red"], annotator="teacher")
+    assert not svc.on_annotation(802, np.array([[5.0, 5, 5.5, 30]]), ["red"], annotator="teacher")
+    refused = svc.status()["refine"]["refused"]
+    assert {k: v for k, v in refused.items() if v} == {"unknown_frame": 1, "bad_label": 1, "box_outside": 1,
+                                                        "box_too_small": 1}
+    # a frame evicted meanwhile is annotated with its image attached (a human's answer, as the tracker sends it)
+    assert svc.on_annotation(5000, two, ["green", "red"], image=img, annotator="teacher")
+    assert svc.status()["refine"]["by"] == {"self": 1, "tracker": 1, "teacher": 1}
+    assert svc.command(["stop", "refinement"]) == "ok updating the model with 3 annotated frames"
+    clock.t += svc.config.refine_grace / 2
+    assert svc.on_annotation(802, boxes["red"][None], ["red"], annotator="human:ada")  # sent before the stop
+    assert svc.status()["busy"] == "refine" and svc.status()["state"] == "refine"
+    clock.t += svc.config.refine_grace
+    run_until(lambda: svc.status()["state"] == "inference", lambda: svc.work(timeout=0.05), what="updated")
+    st = svc.status()
+    assert st["last_error"] == "" and st["classes"] == ["red", "green"]  # a new label became a class
+    assert st["last_refinement"]["by"] == {"self": 1, "tracker": 1, "teacher": 1, "human:ada": 1}
+    last = st["last_refinement"]
+    assert (last["images"], last["human"], last["round"]) == (4, 2, 1)
+    assert len([f for f in svc.detector.dataset.frames if f.source == "refine"]) == 4
