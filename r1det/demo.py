@@ -8,7 +8,11 @@ port, as a teacher would speak to the robot:
    this <object>"; the robot tracks the closest blob, collects frames with the blob's box (the automatic
    supervision, compared here with the simulator's ground truth) and learns the object;
 2. each object is shown again in another motion (3D rotation, another seed) and the teacher asks
-   "what is this".
+   "what is this";
+3. the group's objects stand on the table and the teacher says "explore the table": the robot explores it
+   and refines its model with weak supervision, asking the simulated teacher only about the frames neither
+   the detector nor the annotation tracker is sure of (:mod:`r1det.demo_refine`); the mAP on the table's
+   views before and after is printed and drawn.
 
 It prints the dialogue, the seconds each object took to learn and the answers. The detector keeps its
 models under ``<data dir>/demo`` (``$R1DET_DATA`` or the XDG data dir), so the demo never touches the
@@ -29,6 +33,7 @@ import numpy as np
 from r1det.boxes import pair_iou
 from r1det.bus import Detections, GroundTruth, SeqJoin
 from r1det.bus.config import data_home, load_bus_config
+from r1det.demo_refine import refinement_story
 from r1det.launcher import Launcher, load_manifest
 
 
@@ -88,7 +93,7 @@ def _say(manager, sentence: str) -> str:
     return reply
 
 
-def run(group: int, keep: bool, manifest: str, learn_timeout: float) -> int:
+def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: bool = True) -> int:
     launcher = Launcher(load_manifest(manifest), load_bus_config())
     quality = None
     try:
@@ -152,6 +157,10 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float) -> int:
             frac = float(np.mean(np.asarray(all_ious) >= 0.7))
             print(f"  automatic boxes: {len(all_ious)} blob boxes, mean IoU {np.mean(all_ious):.2f} with the true "
                   f"box, IoU >= 0.7 on {100 * frac:.0f}% of them.")
+        scores = None
+        if refine and learned:
+            figure = data_home() / "demo" / "refinement_map.png"
+            scores = refinement_story(node, group, timeout=learn_timeout * 3, figure=figure)
         if keep:
             print("\nThe application keeps running; Ctrl-C stops it. Try: r1det rpc /manager/rpc "
                   "(then 'what is this', 'forget the ...', 'have a look at this ...'), "
@@ -159,7 +168,7 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float) -> int:
             quality.close()
             quality = None
             launcher.watch()
-        return 0 if len(learned) == len(objects) else 1
+        return 0 if len(learned) == len(objects) and (scores is not None or not refine) else 1
     except RuntimeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -175,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep", action="store_true", help="leave the application running afterwards")
     p.add_argument("--manifest", default="demo", help="application manifest (default: the shipped demo)")
     p.add_argument("--learn-timeout", type=float, default=120.0, help="seconds allowed to learn one object")
+    p.add_argument("--no-refinement", action="store_true", help="stop after the supervised phase")
     args = p.parse_args(argv)
     os.environ["R1DET_DATA"] = str(data_home() / "demo")  # the modules inherit it
-    return run(args.group, args.keep, args.manifest, args.learn_timeout)
+    return run(args.group, args.keep, args.manifest, args.learn_timeout, refine=not args.no_refinement)

@@ -1,0 +1,119 @@
+"""The second half of ``r1det demo``: the robot explores a table and refines its model with weak supervision.
+
+After the supervised story (:mod:`r1det.demo`), the simulator shows the test group's table-top arrangement and
+the teacher says "explore the table". The manager starts the detector's refinement, the selector, the
+annotation tracker and the explorer; the selector self-labels the frames the detector is sure of and asks
+about the others; the tracker answers what it can from the boxes it propagates and passes the rest to the
+simulated teacher, pausing the exploration meanwhile. When the trajectory ends the manager has the detector
+update its model.
+
+The model is scored on the same views before (its guesses during the exploration, paired with the simulator's
+ground truth by frame) and after (the explorer runs the trajectory again in inference): the mAP of each, and
+what each part of the loop did, are printed and the per-class AP written as a PNG.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from r1det.bus import Bottle
+from r1det.eval.live import LiveResult, LiveScore, describe
+
+
+def _status(client) -> dict[str, Any]:
+    reply = client.request("status")
+    return reply.json() if reply.ok else {}
+
+
+def _wait(predicate, timeout: float, period: float = 0.5) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(period)
+    return False
+
+
+def _say(manager, sentence: str) -> str:
+    print(f'  Teacher: "{sentence}"')
+    reply = manager.call(sentence)
+    print(f"  Robot:   {reply.removeprefix('ok ').removeprefix('fail ')}")
+    return reply
+
+
+def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 180.0,
+                     figure: Path | None = None) -> tuple[LiveResult, LiveResult] | None:
+    """Explore ``group``'s table-top ``arrangement`` and refine; the (before, after) scores, or None if the
+    refinement did not run to its end. Prints the story as it goes."""
+    clients = {name: node.rpc_client(port, timeout=30) for name, port in (
+        ("sim", "/sim/rpc"), ("manager", "/manager/rpc"), ("detector", "/detection/rpc"),
+        ("explorer", "/exploration/rpc"), ("selector", "/WSModule/rpc"), ("tracker", "/AnnotationsPropagator/rpc"),
+        ("teacher", "/teacher/rpc"), ("gaze", "/gaze/rpc"))}
+    speak = node.in_port("/demo/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
+    before = LiveScore(node, "/demo/before", detections="/detection/refine/predictions:o")
+    after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
+    try:
+        classes = _status(clients["detector"]).get("classes", [])
+        print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
+        clients["sim"].call(f"scene table {group} {arrangement}")
+        before.start()
+        t0 = time.monotonic()
+        if not _say(clients["manager"], "explore the table").startswith("ok"):
+            return None
+        while speak.read(timeout=0) is not None:
+            pass  # the reply just printed
+        asks = 0
+
+        def refining() -> bool:
+            nonlocal asks
+            while (said := speak.read(timeout=0)) is not None:
+                text = " ".join(str(v) for v in said.values)
+                asks += text.startswith("I am not sure")
+                if asks <= 3 or not text.startswith("I am not sure"):
+                    print(f"  Robot:   {text}" + ("  (the simulated teacher draws the boxes)"
+                                                  if text.startswith("I am not sure") else ""))
+            return _status(clients["manager"]).get("state") == "inference"
+
+        if not _wait(refining, timeout):
+            print(f"  (the refinement did not end within {timeout:g} s)")
+            return None
+        if asks > 3:
+            print(f"  (the robot asked for help {asks} times in all)")
+        took = time.monotonic() - t0
+        scored_before = before.stop(classes)
+        stats = {name: _status(clients[name]) for name in ("selector", "tracker", "teacher", "detector")}
+        last = stats["detector"].get("last_refinement") or {}
+        print(f"  ({took:.0f} s: exploring, annotating and updating the model)")
+        print("\n[refine] the model is scored again on the same views (the explorer repeats its trajectory)")
+        clients["gaze"].call("stop")
+        after.start()
+        clients["explorer"].call("start")
+        _wait(lambda: _status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
+        scored_after = after.stop(classes)
+        _report(stats, last, scored_before, scored_after)
+        if figure is not None:
+            from r1det.eval.figures import plot_map_table
+
+            figure.parent.mkdir(parents=True, exist_ok=True)
+            plot_map_table({"before refinement": scored_before.ap, "after refinement": scored_after.ap}, figure)
+            print(f"  per-class AP before and after: {figure}")
+        return scored_before, scored_after
+    finally:
+        before.close()
+        after.close()
+
+
+def _report(stats: dict[str, dict], last: dict, before: LiveResult, after: LiveResult) -> None:
+    sel, trk, tea = stats["selector"], stats["tracker"], stats["teacher"]
+    print("\nRefinement summary")
+    print(f"  selector: {sel.get('seen', '?')} frames scored by the detector, {sel.get('self_labelled', '?')} "
+          f"self-labelled, {sel.get('asked', '?')} asked, {sel.get('skipped', '?')} skipped")
+    print(f"  tracker:  {trk.get('answered', '?')} asks answered from its tracks, {trk.get('to_human', '?')} sent "
+          f"to the teacher (by cause: {trk.get('to_human_by_cause', {})})")
+    print(f"  teacher:  {tea.get('images', '?')} images annotated, {tea.get('boxes', '?')} boxes drawn")
+    by = last.get("by", {})
+    print(f"  detector: {last.get('images', 0)} new images ({', '.join(f'{n} by {w}' for w, n in by.items())}), "
+          f"model updated in {last.get('seconds', 0):.1f} s")
+    print(f"  before refinement: {describe(before)}")
+    print(f"  after refinement:  {describe(after)}")
