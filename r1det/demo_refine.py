@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from r1det.bus import Bottle
+from r1det.eval.annotation_sheet import AnnotationLog
 from r1det.eval.live import LiveResult, LiveScore, describe
 
 
@@ -53,6 +54,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
     speak = node.in_port("/demo/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
     before = LiveScore(node, "/demo/before", detections="/detection/refine/predictions:o")
     after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
+    annotations = AnnotationLog(node, "/demo/log", ["/WSModule/annotations:o", "/AnnotationsPropagator/annotations:o"])
     try:
         classes = _status(clients["detector"]).get("classes", [])
         print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
@@ -98,10 +100,14 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
             figure.parent.mkdir(parents=True, exist_ok=True)
             plot_map_table({"before refinement": scored_before.ap, "after refinement": scored_after.ap}, figure)
             print(f"  per-class AP before and after: {figure}")
+            sheet = figure.with_name("refinement_annotations.png")
+            if annotations.write_sheet(sheet):
+                print(f"  annotated frames, boxes coloured by source (self blue, tracker orange, human green): {sheet}")
         return scored_before, scored_after
     finally:
         before.close()
         after.close()
+        annotations.close()
 
 
 def _report(stats: dict[str, dict], last: dict, before: LiveResult, after: LiveResult) -> None:
