@@ -42,6 +42,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("bench", "ablation"): Delegated("r1det.bench.detector_ablation:main",
                                      "on-line detector mAP as its speed settings vary"),
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
+    ("bench", "exploration"): Delegated("r1det.bench.exploration:main",
+                                        "what the head camera sees at each step of the explorer's trajectory"),
     ("bench", "naming"): Delegated("r1det.bench.naming:main",
                                    '"what is this" on the test objects taught from blob boxes'),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
