@@ -364,6 +364,7 @@ class Explorer:
             "phase_s": round(now - self._t_phase, 3) if self.state in ("moving", "holding") else None,
             "reach_s": [round(t, 3) for t in self.reach_s],
             "cause": self.cause,
+            "paused_in": self._resume_state if self.state == "paused" else "",
             "reason": self.reason,
             "targets_deg": deg(self.hold if self.state == "paused" else self.targets),
             "measured_deg": deg(self.measured),
