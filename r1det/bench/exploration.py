@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         import cv2  # noqa: PLC0415
 
         sheet = contact_sheet([r for r in rows if r["group"] == a.sheet_group], names)
-        cv2.imwrite(a.sheet, cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(a.sheet, cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
         print(f"wrote {a.sheet}")
     if a.json:
         with open(a.json, "w") as f:
