@@ -91,20 +91,20 @@ class ExplorerModule(Module):
 
     # ------------------------------------------------------------ inputs
     def on_command(self, msg: Bottle) -> None:
-        words = msg.values
+        words, now = msg.values, time.monotonic()
         cmd = words[0] if words and isinstance(words[0], str) else None
-        if cmd == "pause" and len(words) <= 2:
-            verb = lambda: self.explorer.pause(time.monotonic(), str(words[1]) if len(words) > 1 else "")  # noqa: E731
-        elif cmd == "resume" and len(words) == 1:
-            verb = lambda: self.explorer.resume(time.monotonic())  # noqa: E731
-        else:
-            self.commands["bad"] += 1
-            return
         try:
-            verb()
-            self.commands[cmd] += 1
+            if cmd == "pause" and len(words) <= 2:
+                self.explorer.pause(now, str(words[1]) if len(words) > 1 else "")
+            elif cmd == "resume" and len(words) == 1:
+                self.explorer.resume(now)
+            else:
+                self.commands["bad"] += 1
+                return
         except ExplorerError:
             self.commands["ignored"] += 1  # e.g. a resume while not paused, or a pause while idle
+            return
+        self.commands[cmd] += 1
 
     def update(self) -> None:
         now = time.monotonic()
