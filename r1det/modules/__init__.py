@@ -11,6 +11,7 @@ MODULES: dict[str, str] = {
     "gaze": "r1det.modules.gaze:GazeModule",
     "manager": "r1det.modules.manager:ManagerModule",
     "detector": "r1det.modules.detector:DetectorModule",
+    "tracker": "r1det.modules.tracker:TrackerModule",
 }
 
 
