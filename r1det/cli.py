@@ -44,6 +44,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
     ("bench", "naming"): Delegated("r1det.bench.naming:main",
                                    '"what is this" on the test objects taught from blob boxes'),
+    ("bench", "tracker"): Delegated("r1det.bench.tracker:main",
+                                    "every OpenCV tracker as the annotation tracker on table-top sequences"),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

@@ -83,7 +83,7 @@ class TrackerConfig:
         min_inside: a tracked box with less than this fraction of its area inside the image has left it.
     """
 
-    algorithm: str = "kcf"
+    algorithm: str = "medianflow"
     max_time: float = 20.0
     overlap_iou: float = 0.7
     human_timeout: float = 120.0
