@@ -118,16 +118,25 @@ def render_sequence(sim: Any, group: int, arrangement: str, views: Sequence[Mapp
     return out
 
 
+class _SimClock:
+    """The simulation time (seconds) of the frame being tracked: the tracker's clock."""
+
+    t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 def run_tracker(algorithm: str, sequences: Sequence[Sequence[Frame]], max_time: float) -> Result:
     """The annotation tracker with ``algorithm`` on every sequence, asked about every frame, the human
     answering from the truth."""
     res = Result(algorithm)
     for seq_frames in sequences:
-        now = [0.0]
-        tr = AnnotationTracker(TrackerConfig(algorithm=algorithm, max_time=max_time), clock=lambda now=now: now[0])
+        clock = _SimClock()
+        tr = AnnotationTracker(TrackerConfig(algorithm=algorithm, max_time=max_time), clock=clock)
         tr.propagate()
         for t, fr in enumerate(seq_frames):
-            now[0] = fr.stamp
+            clock.t = fr.stamp
             t0 = time.perf_counter()
             tr.on_frame(t, fr.rgb)
             res.track_s += time.perf_counter() - t0
