@@ -12,6 +12,7 @@ MODULES: dict[str, str] = {
     "manager": "r1det.modules.manager:ManagerModule",
     "detector": "r1det.modules.detector:DetectorModule",
     "explorer": "r1det.modules.explorer:ExplorerModule",
+    "tracker": "r1det.modules.tracker:TrackerModule",
 }
 
 
