@@ -44,6 +44,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
     ("bench", "naming"): Delegated("r1det.bench.naming:main",
                                    '"what is this" on the test objects taught from blob boxes'),
+    ("bench", "selector"): Delegated("r1det.bench.selector:main",
+                                     "the detector's table-top score distribution, for the selector's thresholds"),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

@@ -11,6 +11,8 @@ MODULES: dict[str, str] = {
     "gaze": "r1det.modules.gaze:GazeModule",
     "manager": "r1det.modules.manager:ManagerModule",
     "detector": "r1det.modules.detector:DetectorModule",
+    "selector": "r1det.modules.selector:SelectorModule",
+    "teacher": "r1det.modules.teacher:TeacherModule",
 }
 
 
