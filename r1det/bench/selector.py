@@ -265,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--group", type=int, help="test group 0..4 (default 0)")
     p.add_argument("--train-frames", type=int, help="hand-held frames per object (default 40)")
     p.add_argument("--arrangements", help="A, B or A,B (default A,B)")
+    p.add_argument("--pitches", help="neck pitches of the table views, degrees, comma-separated (down > 0)")
+    p.add_argument("--yaws", help="neck yaws of the table views, degrees, comma-separated (left > 0)")
     p.add_argument("--threads", type=int, help="torch CPU threads (default 2)")
     p.add_argument("--weights", help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
@@ -274,6 +276,12 @@ def main(argv: list[str] | None = None) -> int:
                                               "threads": a.threads}.items() if v is not None}
     if a.arrangements:
         given["arrangements"] = tuple(x.strip() for x in a.arrangements.split(",") if x.strip())
+    for opt, key in ((a.pitches, "pitches_deg"), (a.yaws, "yaws_deg")):
+        if opt:
+            try:
+                given[key] = tuple(float(x) for x in opt.split(",") if x.strip())
+            except ValueError:
+                p.error(f"--{key.split('_')[0]} expects numbers separated by commas, got {opt!r}")
     try:
         cfg = SelectorBenchConfig.quick(**given) if a.quick else SelectorBenchConfig(**given)
     except (ValueError, TypeError) as e:

@@ -64,7 +64,7 @@ class SelectorModule(Module):
                          handler=cls.on_predictions,
                          doc="the detector's predictions, `image_seq` = the frame's seq "
                              "(connect `/detection/refine/predictions:o`)"),
-                PortSpec("annotations_out", cfg.annotations, "out", Annotation,
+                PortSpec("annotations_out", cfg.annotations, "out", Annotation, strict=True,
                          doc="self-labels (`annotator` self, `request_id` self-<seq>) "
                              "(connect to `/detection/refine/annotations:i`)"),
                 PortSpec("ask_out", cfg.ask, "out", AnnotationRequest, strict=True,
