@@ -48,6 +48,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
                                    '"what is this" on the test objects taught from blob boxes'),
     ("bench", "tracker"): Delegated("r1det.bench.tracker:main",
                                     "every OpenCV tracker as the annotation tracker on table-top sequences"),
+    ("bench", "selector"): Delegated("r1det.bench.selector:main",
+                                     "the detector's table-top score distribution, for the selector's thresholds"),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

@@ -13,6 +13,8 @@ MODULES: dict[str, str] = {
     "detector": "r1det.modules.detector:DetectorModule",
     "explorer": "r1det.modules.explorer:ExplorerModule",
     "tracker": "r1det.modules.tracker:TrackerModule",
+    "selector": "r1det.modules.selector:SelectorModule",
+    "teacher": "r1det.modules.teacher:TeacherModule",
 }
 
 
