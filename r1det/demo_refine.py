@@ -27,6 +27,11 @@ def _status(client) -> dict[str, Any]:
     return reply.json() if reply.ok else {}
 
 
+def _stats(client) -> dict[str, Any]:
+    reply = client.request("stats")
+    return reply.json() if reply.ok else {}
+
+
 def _wait(predicate, timeout: float, period: float = 0.5) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -84,7 +89,8 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
             print(f"  (the robot asked for help {asks} times in all)")
         took = time.monotonic() - t0
         scored_before = before.stop(classes)
-        stats = {name: _status(clients[name]) for name in ("selector", "tracker", "teacher", "detector")}
+        stats = {name: _stats(clients[name]) for name in ("selector", "tracker", "teacher")}
+        stats["detector"] = _status(clients["detector"])
         last = stats["detector"].get("last_refinement") or {}
         print(f"  ({took:.0f} s: exploring, annotating and updating the model)")
         print("\n[refine] the model is scored again on the same views (the explorer repeats its trajectory)")
@@ -113,11 +119,14 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
 def _report(stats: dict[str, dict], last: dict, before: LiveResult, after: LiveResult) -> None:
     sel, trk, tea = stats["selector"], stats["tracker"], stats["teacher"]
     print("\nRefinement summary")
+    asked = sel.get("asked", {})
+    why = ", ".join(f"{n} {c}" for c, n in asked.items() if n and c != "total")
     print(f"  selector: {sel.get('seen', '?')} frames scored by the detector, {sel.get('self_labelled', '?')} "
-          f"self-labelled, {sel.get('asked', '?')} asked, {sel.get('skipped', '?')} skipped")
-    print(f"  tracker:  {trk.get('answered', '?')} asks answered from its tracks, {trk.get('to_human', '?')} sent "
-          f"to the teacher (by cause: {trk.get('to_human_by_cause', {})})")
-    print(f"  teacher:  {tea.get('images', '?')} images annotated, {tea.get('boxes', '?')} boxes drawn")
+          f"self-labelled, {asked.get('total', '?')} asked ({why or 'none'}), {sel.get('skipped', '?')} skipped")
+    causes = ", ".join(f"{n} {c}" for c, n in trk.get("by_cause", {}).items() if n)
+    print(f"  tracker:  {trk.get('answered_by_tracker', '?')} asks answered from its tracks, "
+          f"{trk.get('sent_to_human', '?')} sent to the teacher ({causes or 'none'})")
+    print(f"  teacher:  {tea.get('images_annotated', '?')} images annotated, {tea.get('boxes_drawn', '?')} boxes drawn")
     by = last.get("by", {})
     print(f"  detector: {last.get('images', 0)} new images ({', '.join(f'{n} by {w}' for w, n in by.items())}), "
           f"model updated in {last.get('seconds', 0):.1f} s")

@@ -65,18 +65,19 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     said += spoken(speak)
     scored_before = before.stop(taught)
 
-    sel = status(clients["WSModule"])
-    trk = status(clients["AnnotationsPropagator"])
-    tea = status(clients["teacher"])
+    sel = clients["WSModule"].ask("stats")
+    trk = clients["AnnotationsPropagator"].ask("stats")
+    tea = clients["teacher"].ask("stats")
     det = status(detector)
-    assert sel["self_labelled"] > 0 and sel["asked"] > 0, sel
-    assert trk["answered"] > 0 and trk["to_human"] > 0, trk
-    assert tea["images"] == trk["to_human"], (tea, trk)  # the teacher answered exactly what reached a human
+    assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, sel
+    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, trk
+    assert tea["images_annotated"] == trk["sent_to_human"], (tea, trk)  # it answered exactly what reached a human
     controls = [m.values[0] for m in iter(lambda: control.read(timeout=0), None)]
     assert "pause" in controls and "resume" in controls and controls.index("pause") < controls.index("resume")
     assert "I am not sure about what I see, can you help me?" in said
     last = det["last_refinement"]
-    assert last["human"] == tea["images"] and last["by"].get("self", 0) > 0 and last["by"].get("tracker", 0) > 0
+    assert last["human"] == tea["images_annotated"], (last, tea)
+    assert last["by"].get("self", 0) > 0 and last["by"].get("tracker", 0) > 0, last
     assert f"I updated my model with {last['images']} new images ({last['human']} from you)" in said, said
     assert det["state"] == "inference" and det["last_error"] == ""
     assert set(taught) <= set(det["classes"])  # the teacher's other objects became new classes
