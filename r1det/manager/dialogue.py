@@ -15,6 +15,15 @@ reply is ``ok <JSON>`` with ``state`` one of ``"inference"``, ``"train"``, ``"re
 to ``train <label>`` or ``start refinement`` the detector reports ``train`` / ``refine`` until it is done,
 then ``inference``: that ends the manager's training state. ``retrain`` (every class retrained after a
 ``load dataset``) is no training the manager asked for: the detector is busy, not in supervised training.
+
+Refinement (Weakly-supervised train): "explore the table" starts the detector's refinement, the selector, the
+tracker and the explorer (:data:`REFINEMENT_START`; a failure undoes what was started, in reverse order).
+While exploring, the manager polls the detector and, round robin, the other three (``status``); the events of
+``/manager/refine:i`` (:func:`on_refine`, see :mod:`r1det.manager.refinement`) make it ask for help when the
+tracker asks a human, and end the exploration when the trajectory ends or fails. Ending it ("stop
+refinement", the trajectory's end or failure, a refinement peer lost) stops explorer, selector and tracker,
+sends the detector ``stop refinement`` and waits, in ``refinement_update``, until the detector is back in
+inference with the update done; then the robot says what was added and the gaze goes home.
 """
 from __future__ import annotations
 
@@ -25,12 +34,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
 from transitions import MachineError
 
 from r1det.bus import Detections, parse_reply
+from r1det.manager import refinement as rf
 from r1det.manager.grammar import Grammar, humanise
 from r1det.manager.machine import MachineSpec, build_machine
-from r1det.manager.scene import locate, name_at_centre
+from r1det.manager.scene import MIN_BLOB_OVERLAP, locate, name_shown
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +60,21 @@ PEERS: dict[str, str] = {
     "detector": "/detection/rpc",
     "gaze": "/gaze/rpc",
     "explorer": "/exploration/rpc",
+    "selector": "/WSModule/rpc",
+    "tracker": "/AnnotationsPropagator/rpc",
 }
+
+#: "explore the table": (peer, command to start it, command to undo it), in start order; the gaze's ``stop``
+#: (the explorer drives the head) follows, best effort
+REFINEMENT_START: tuple[tuple[str, str, str], ...] = (
+    ("detector", "start refinement", "stop refinement"),
+    ("selector", "refine", "stop"),
+    ("tracker", "propagate", "stop"),
+    ("explorer", "start", "stop"),
+)
+#: the refinement peers polled while exploring (round robin; the detector is polled every time) and stopped
+#: when the exploration ends, in this order, before the detector's ``stop refinement``
+REFINEMENT_PEERS = ("explorer", "selector", "tracker")
 
 
 class Services(Protocol):
@@ -83,9 +108,16 @@ class DialogueConfig:
         max_age: detections older than this (seconds, by their stamp) are not "seen now".
         answer_window: "what is this" is a vote over the detections of this many seconds before the
             latest (0: the latest frame alone); see :func:`r1det.manager.scene.name_at_centre`.
-        poll_period: seconds between two detector ``status`` polls in the training states.
-        max_poll_failures: unanswered polls in a row before the detector is taken as lost.
+        poll_period: seconds between two detector ``status`` polls in the training states (and, while
+            exploring, between two polls of one of the refinement peers, round robin).
+        max_poll_failures: unanswered polls in a row before the detector (or a refinement peer) is taken
+            as lost.
         train_timeout: seconds in Supervised train before giving up on the detector.
+        update_timeout: seconds in refinement_update before giving up waiting for the detector's update.
+        blob_gap: a frame's detections are matched with the blob whose stamp is nearest, if within this
+            many seconds (else the frame is answered by the centre rule).
+        min_blob_overlap: a detection lies on the blob box when their intersection covers this much of the
+            smaller box (:func:`r1det.manager.scene.blob_detection`).
     """
 
     width: int = 320
@@ -96,6 +128,9 @@ class DialogueConfig:
     poll_period: float = 0.5
     max_poll_failures: int = 3
     train_timeout: float = 120.0
+    update_timeout: float = 600.0
+    blob_gap: float = 0.5
+    min_blob_overlap: float = MIN_BLOB_OVERLAP
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
@@ -105,9 +140,11 @@ class DialogueConfig:
             raise ValueError("centre_radius, answer_window and poll_period must be >= 0; max_age and train_timeout > 0")
         if self.max_poll_failures < 1:
             raise ValueError(f"max_poll_failures must be >= 1, got {self.max_poll_failures}")
+        if self.update_timeout <= 0 or self.blob_gap < 0 or not 0 < self.min_blob_overlap <= 1:
+            raise ValueError("update_timeout must be > 0 s, blob_gap >= 0 s and min_blob_overlap in (0, 1]")
 
 
-BUSY_STATES = ("supervised_train", "weakly_supervised_train")
+BUSY_STATES = ("supervised_train", "weakly_supervised_train", "refinement_update")
 
 
 class Dialogue:
@@ -117,6 +154,8 @@ class Dialogue:
         services: the modules (see :class:`Services`).
         detections: returns the latest Detections from the detector, or None if none arrived.
         recent: returns the detector's recent Detections of frames, oldest first (default: the latest alone).
+        blobs: returns the recent closest-blob boxes (Detections of ``/blobExtractor/roi:o``, one box
+            each), oldest first (default: none, so "what is this" is answered at the image centre).
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
         clock: wall-clock seconds (compared with detection stamps; ``time.time``).
     """
@@ -127,10 +166,12 @@ class Dialogue:
     def __init__(self, services: Services, detections: Callable[[], Detections | None] = lambda: None,
                  config: DialogueConfig = DialogueConfig(), grammar: Grammar | None = None,
                  spec: MachineSpec | None = None, clock: Callable[[], float] = time.time,
-                 recent: Callable[[], Sequence[Detections]] | None = None) -> None:
+                 recent: Callable[[], Sequence[Detections]] | None = None,
+                 blobs: Callable[[], Sequence[Detections]] = lambda: ()) -> None:
         self.services = services
         self.detections = detections
         self.recent = recent or (lambda: [d] if (d := self.detections()) is not None else [])
+        self.blobs = blobs
         self.config = config
         self.grammar = grammar or Grammar.load()
         self.spec = spec or MachineSpec.load()
@@ -147,6 +188,16 @@ class Dialogue:
         self._since = clock()
         self._last_poll = float("-inf")
         self._poll_failures = 0
+        # refinement: started peers, their poll failures, the tracker's pause, the explorer's progress, the update
+        self._refining = False
+        self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
+        self._peer_turn = 0
+        self._last_refinement: object = None      # the detector's last_refinement, as last polled
+        self._last_error = ""
+        self.paused: str | None = None             # the cause of the tracker's pause, while a human is asked
+        self.exploration: dict | None = None       # the explorer's last step: {"step", "steps", "name"}
+        self.refine_events = {"taken": 0, "ignored": 0, "bad": 0}
+        self._wait: rf.UpdateWait | None = None
         self.machine = build_machine(self, self.spec)
         self.state: str
 
@@ -160,6 +211,13 @@ class Dialogue:
 
     def fire(self, event: str, **slots: str) -> Reply:
         """Fire ``event`` with ``slots`` (e.g. ``label="mug"``) and return the outcome."""
+        return self._fire(event, False, slots)
+
+    def notice(self, event: str, **slots: str) -> Reply:
+        """Fire an event nobody said (a refinement event): nothing is said unless an action said something."""
+        return self._fire(event, True, slots)
+
+    def _fire(self, event: str, quiet: bool, slots: dict[str, str]) -> Reply:
         self._reply = None
         before = self.state
         try:
@@ -172,10 +230,37 @@ class Dialogue:
         if self.state != before:
             self._since = self.clock()
             self._poll_failures = 0
+        if quiet and self._reply is None:
+            return Reply(True, "")
         return self._say(self._reply or Reply(True, "ok"))
 
+    def on_refine(self, values: list) -> None:
+        """A Bottle of ``/manager/refine:i`` (see :mod:`r1det.manager.refinement`). Events outside the
+        exploration (a late resume) are ignored; bad ones are dropped; both are counted."""
+        try:
+            ev = rf.parse_refine_event(list(values))
+        except ValueError as e:
+            self.refine_events["bad"] += 1
+            self.warnings.append(f"refine event dropped: {e}")
+            return
+        if self.state != "weakly_supervised_train":
+            self.refine_events["ignored"] += 1
+            return
+        self.refine_events["taken"] += 1
+        if ev.kind == "step":
+            self.exploration = {"step": ev.step, "steps": ev.steps, "name": ev.name}
+        elif ev.kind == "pause":
+            self.notice("tracker_paused", cause=ev.text)
+        elif ev.kind == "resume":
+            self.notice("tracker_resumed")
+        elif ev.kind == "finished":
+            self.notice("exploration_finished")
+        else:
+            self.notice("exploration_failed", why=ev.text)
+
     def poll(self) -> None:
-        """Periodic work: in a training state, ask the detector whether it is done (see module doc)."""
+        """Periodic work: in a training state, ask the detector whether it is done (see module doc); while
+        exploring, also one refinement peer (round robin) whether it is still there."""
         if self.state not in BUSY_STATES:
             return
         now = self.clock()
@@ -185,6 +270,10 @@ class Dialogue:
         if self.state == "supervised_train" and now - self._since > self.config.train_timeout:
             self.warnings.append(f"training {self.training} took over {self.config.train_timeout:g} s")
             self.fire("training_finished", last_trained="")
+            return
+        if self.state == "refinement_update" and now - self._since > self.config.update_timeout:
+            self.warnings.append(f"the update took over {self.config.update_timeout:g} s")
+            self.fire("refinement_finished", outcome="timeout")
             return
         try:
             info = self._detector_status()
@@ -197,9 +286,38 @@ class Dialogue:
         self._poll_failures = 0
         if isinstance(info.get("classes"), list):
             self.known = [str(c) for c in info["classes"]]
-        if info.get("state") == "inference":
-            event = "training_finished" if self.state == "supervised_train" else "refinement_finished"
-            self.fire(event, last_trained=str(info.get("last_trained") or ""))
+        if self.state == "supervised_train":
+            if info.get("state") == "inference":
+                self.fire("training_finished", last_trained=str(info.get("last_trained") or ""))
+        elif self.state == "weakly_supervised_train":
+            self._note_refinement(info)
+            if info.get("state") == "inference":  # restarted, or stopped by someone else: nothing to wait for
+                self.fire("exploration_failed", why="the detector is not refining any more")
+            else:
+                self._poll_peer()
+        elif self._wait is not None and (out := rf.update_outcome(self._wait, info)) is not None:
+            self.fire("refinement_finished", outcome=out.kind, images=str(out.images),
+                      human="" if out.human is None else str(out.human), why=out.why)
+
+    def _note_refinement(self, info: dict) -> None:
+        """Keep the detector's last update record and error: what "newer" is measured against."""
+        if "last_refinement" in info:
+            self._last_refinement = info["last_refinement"]
+        self._last_error = str(info.get("last_error") or "")
+
+    def _poll_peer(self) -> None:
+        """``status`` of the next refinement peer; ``max_poll_failures`` in a row -> ``peer_lost``."""
+        peer = REFINEMENT_PEERS[self._peer_turn % len(REFINEMENT_PEERS)]
+        self._peer_turn += 1
+        try:
+            self._status(peer)
+        except (ServiceError, ValueError) as e:
+            self._peer_failures[peer] += 1
+            self.warnings.append(f"{peer} status: {e}")
+            if self._peer_failures[peer] >= self.config.max_poll_failures:
+                self.fire("peer_lost", module=peer)
+            return
+        self._peer_failures[peer] = 0
 
     def take_spoken(self) -> list[str]:
         """Everything said since the last call (oldest first)."""
@@ -210,7 +328,8 @@ class Dialogue:
     def status(self) -> dict:
         return {"state": self.state, "training": self.training, "known": self.known,
                 "last_reply": None if self.last_reply is None else self.last_reply.line,
-                "warnings": list(self.warnings)}
+                "warnings": list(self.warnings), "paused": self.paused, "exploration": self.exploration,
+                "refine_events": dict(self.refine_events)}
 
     # ------------------------------------------------------------ helpers
     def phrase(self, key: str, obj: str | None = None, **values: str) -> str:
@@ -245,8 +364,20 @@ class Dialogue:
         self.warnings.append(why)
         return ""
 
+    def _try(self, service: str, command: str) -> tuple[bool, str]:
+        """(ok, text after ok/fail, or why the module did not answer); never raises."""
+        try:
+            reply = parse_reply(self.services.call(service, command))
+        except ServiceError as e:
+            return False, f"the {service} is not running ({e})"
+        return reply.ok, reply.text.strip()
+
     def _detector_status(self) -> dict:
-        line = self.services.call("detector", "status")
+        return self._status("detector")
+
+    def _status(self, peer: str) -> dict:
+        """The ``ok <JSON>`` of ``status``; ServiceError (no answer) or ValueError (another reply)."""
+        line = self.services.call(peer, "status")
         reply = parse_reply(line)
         if not reply.ok or not reply.text:
             raise ValueError(f"status reply {line[:80]!r}")
@@ -307,34 +438,98 @@ class Dialogue:
         self._ok("forget_all")
 
     def start_refinement(self, **_) -> None:
-        self._ask("detector", "start refinement")
-        try:
-            self._ask("explorer", "start")
-        except ServiceFailure:
-            self._ask("detector", "stop refinement", required=False)  # undo: no exploration, no refinement
-            raise
+        started: list[tuple[str, str]] = []
+        for peer, command, undo in REFINEMENT_START:
+            try:
+                self._ask(peer, command)
+            except ServiceFailure:
+                for done, cancel in reversed(started):  # undo what was started, best effort
+                    self._ask(done, cancel, required=False)
+                raise
+            started.append((peer, undo))
         self._ask("gaze", "stop", required=False)  # the explorer drives the head now
+        self._refining = True
+        self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
+        self.paused, self.exploration, self._wait = None, None, None
+        self._last_refinement, self._last_error = None, ""
         self._ok("explore")
 
-    def finish_refinement(self, **_) -> None:
-        # best effort: the user wants the robot back in Inference even if a module is gone
-        self._ask("explorer", "stop", required=False)
-        self._ask("detector", "stop refinement", required=False)
-        self._ask("gaze", "home", required=False)
-        self._ok("stop_refinement")
+    def ask_for_help(self, cause: str = "", **_) -> None:
+        """The tracker asked a human: said once per pause (a repeated pause says nothing)."""
+        if self.paused is None:
+            self._ok("not_sure")
+            self.paused = cause or "asked"
 
-    def announce_refined(self, **_) -> None:
-        self._ask("explorer", "stop", required=False)
+    def note_resumed(self, **_) -> None:
+        self.paused = None
+
+    def finish_on_request(self, **_) -> None:
+        self._finish(self.phrase("stop_refinement"))
+
+    def finish_on_trajectory_end(self, **_) -> None:
+        self._finish(self.phrase("explored"))
+
+    def finish_on_exploration_failure(self, why: str = "", **_) -> None:
+        self._finish(self.phrase("explore_failed", why=why or "no reason given"))
+
+    def finish_on_peer_lost(self, module: str = "", **_) -> None:
+        self._finish(self.phrase("peer_lost", module=module))
+
+    def _finish(self, cause: str) -> None:
+        """End the exploration (best effort: explorer, selector and tracker stopped), ask the detector for the
+        update, and say ``cause`` and what the update takes; the machine then waits in refinement_update."""
+        for peer in REFINEMENT_PEERS:
+            self._ask(peer, "stop", required=False)
+        try:  # what the update is measured against (the race: see r1det.manager.refinement)
+            self._note_refinement(self._detector_status())
+        except (ServiceError, ValueError) as e:
+            self.warnings.append(f"detector status before the update: {e}")
+        ok, text = self._try("detector", "stop refinement")
+        frames = rf.stop_reply_frames(text) if ok else None
+        if not ok:
+            self.warnings.append(f"stop refinement: {text}")
+        expect = ok and frames != 0
+        if ok:
+            why = ""
+        elif text.startswith("the detector"):  # not running
+            why = text
+        else:
+            why = f"the detector refused 'stop refinement': {text}"
+        self._wait = rf.UpdateWait(expect, frames, self._last_refinement, self._last_error, why)
+        self._refining, self.paused = False, None
+        if expect and frames:
+            self._ok("updating", cause=cause, frames=str(frames))
+        elif expect:
+            self._ok("updating_some", cause=cause)
+        else:
+            self._reply = Reply(True, cause)
+
+    def announce_refined(self, outcome: str = "", images: str = "", human: str = "", why: str = "", **_) -> None:
+        self._wait = None
         self._ask("gaze", "home", required=False)
-        self._ok("refined")
+        if outcome == "updated" and human:
+            self._ok("updated", images=images, human=human)
+        elif outcome == "updated":
+            self._ok("updated_total", images=images)
+        elif outcome == "unchanged":
+            self._ok("unchanged")
+        elif outcome == "timeout":
+            self._reply = Reply(False, self.phrase("update_unconfirmed", seconds=f"{self.config.update_timeout:g}"))
+        else:
+            self._reply = Reply(False, self.phrase("update_failed", why=why or "the detector gave no reason"))
 
     def announce_detector_lost(self, **_) -> None:
-        self.training = None
-        self._ask("explorer", "stop", required=False)
+        self.training, self._wait, self.paused = None, None, None
+        if self._refining:
+            for peer in REFINEMENT_PEERS:
+                self._ask(peer, "stop", required=False)
+            self._refining = False
         self._ask("gaze", "home", required=False)
         self._reply = Reply(False, self.phrase("detector_lost"))
 
-    def describe_centre(self, **_) -> None:
+    def describe_shown(self, **_) -> None:
+        """"What is this": the detection on the closest blob (the object shown), voted over the last
+        ``answer_window`` s; frames with no blob near in time are answered at the image centre."""
         dets = self._fresh()
         if dets is None:
             self._reply = Reply(False, self.phrase("see_nothing"))
@@ -342,12 +537,32 @@ class Dialogue:
         width, height = dets.size or (self.config.width, self.config.height)
         since = dets.stamp - self.config.answer_window
         frames = [d for d in self.recent() if since <= d.stamp <= dets.stamp and d.size == dets.size] or [dets]
-        label = name_at_centre([(d.boxes, d.scores, d.labels) for d in frames], width, height,
-                               self.config.centre_radius)
+        label = name_shown([(d.boxes, d.scores, d.labels) for d in frames],
+                           self._blob_boxes(frames, dets, (width, height)), width, height,
+                           self.config.centre_radius, self.config.min_blob_overlap)
         if label is None:
             self._ok("dont_know")
         else:
             self._ok("it_is", label)
+
+    def _blob_boxes(self, frames: Sequence[Detections], latest: Detections,
+                    size: tuple[int, int]) -> list[np.ndarray | None]:
+        """Per frame the box of the blob nearest in time (within ``blob_gap`` s), scaled to the frames'
+        ``size`` (width, height pixels) when the blob's image had another; all None when no blob is younger
+        than ``max_age`` before the latest detections."""
+        blobs = [b for b in self.blobs() if len(b.labels) >= 1
+                 and b.stamp >= latest.stamp - self.config.max_age]
+        out: list[np.ndarray | None] = []
+        for d in frames:
+            near = min(blobs, key=lambda b: abs(b.stamp - d.stamp), default=None)
+            if near is None or abs(near.stamp - d.stamp) > self.config.blob_gap:
+                out.append(None)
+                continue
+            box = np.asarray(near.boxes, np.float32).reshape(-1, 4)[0]
+            if near.size and near.size != size:  # another camera resolution: scale to the frame
+                box = box * np.array([size[0] / near.size[0], size[1] / near.size[1]] * 2, np.float32)
+            out.append(box)
+        return out
 
     def locate_label(self, label: str, **_) -> None:
         dets = self._fresh()

@@ -1,12 +1,16 @@
 """``r1det module manager``: the state machine that orchestrates the application (the paper's rFSM).
 
 In: ``/manager/cmd:i`` (Bottle sentences, spoken or typed; FIFO so none is lost), ``/manager/dets:i``
-(Detections from ``/detection/dets:o``, for "what is this" / "where is the X"). Out:
+(Detections from ``/detection/dets:o``, for "what is this" / "where is the X"), ``/manager/blob:i``
+(Detections from ``/blobExtractor/roi:o``: the closest blob, the object "what is this" asks about),
+``/manager/refine:i`` (Bottles from the tracker and the explorer while exploring: pause, resume, step,
+finished, failed; FIFO). Out:
 ``/manager/speak:o`` (Bottle with one string: everything the robot says, replies and announcements).
 RPC: ``help``, ``status`` (state, the object being learned, warnings) and every sentence of the grammar
 (``fsm/grammar.toml``): the whole RPC line is the sentence, the reply is ``ok <what the robot says>`` or
 ``fail <why>``. The manager commands its peers over RPC (the table ``PEERS`` of
-:mod:`r1det.manager.dialogue`: detector, gaze, explorer; ``--set peers=["gaze=/head/rpc"]`` moves one); a
+:mod:`r1det.manager.dialogue`: detector, gaze, explorer, selector, tracker; ``--set peers=["gaze=/head/rpc"]``
+moves one); a
 module that is not running gives a ``fail`` at once, never a hang.
 Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/manager.toml``.
 """
@@ -36,6 +40,8 @@ class ManagerModuleConfig(ModuleConfig, DialogueConfig):
     period: float = 0.1
     cmd: str = "/manager/cmd:i"
     dets: str = "/manager/dets:i"
+    blob: str = "/manager/blob:i"
+    refine: str = "/manager/refine:i"
     speak: str = "/manager/speak:o"
     peers: tuple[str, ...] = ()     # "<peer>=<rpc port>" for a peer not on its default port (see PEERS)
     rpc_timeout: float = 5.0        # seconds to wait for a command's reply
@@ -85,9 +91,11 @@ class ManagerModule(Module):
     # the ports of ports(), opened as attributes by the runtime
     cmd_in: InPort[Bottle]
     dets_in: InPort[Detections]
+    blob_in: InPort[Detections]
+    refine_in: InPort[Bottle]
     speak_out: OutPort
     SETTINGS = ("centre_radius", "max_age", "poll_period", "max_poll_failures", "train_timeout", "rpc_timeout",
-                "poll_timeout")
+                "poll_timeout", "update_timeout", "blob_gap", "min_blob_overlap", "answer_window")
 
     @classmethod
     def ports(cls, cfg: ManagerModuleConfig) -> tuple[PortSpec, ...]:
@@ -95,6 +103,12 @@ class ManagerModule(Module):
                 PortSpec("dets_in", cfg.dets, "in", Detections,
                          doc="the detector's output (connect `/detection/dets:o`), "
                              "for \"what is this\" / \"where is the X\""),
+                PortSpec("blob_in", cfg.blob, "in", Detections, handler=cls.on_blob,
+                         doc="the closest blob (connect `/blobExtractor/roi:o`): \"what is this\" names the "
+                             "detection on it"),
+                PortSpec("refine_in", cfg.refine, "in", Bottle, strict=True,
+                         doc="while exploring: the tracker's `pause <cause>` / `resume`, the explorer's "
+                             "`step i n name` / `finished n` / `failed <why>` (none lost)"),
                 PortSpec("speak_out", cfg.speak, "out", Bottle, strict=True,
                          doc="everything the robot says (one string): replies and announcements"))
 
@@ -104,10 +118,13 @@ class ManagerModule(Module):
         self.grammar = Grammar.load(cfg.grammar or None)
         self.latest: Detections | None = None
         self.recent: deque[Detections] = deque(maxlen=64)  # detections of frames, for "what is this"
+        self.blobs: deque[Detections] = deque(maxlen=64)  # the latest blob boxes, for "what is this"
+        self.blobs_dropped = 0
         self.sentences = 0
         self.services = BusServices(self.node, cfg)
         self.dialogue = Dialogue(self.services, self.latest_detections, dcfg, self.grammar,
-                                 MachineSpec.load(cfg.machine or None), recent=self.recent_detections)
+                                 MachineSpec.load(cfg.machine or None), recent=self.recent_detections,
+                                 blobs=lambda: list(self.blobs))
 
     def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
         self.dialogue.config = library_config(DialogueConfig, new)
@@ -120,6 +137,13 @@ class ManagerModule(Module):
             if msg.image_seq >= 0:  # not the message announcing a change of classes
                 self.recent.append(msg)
         return self.latest
+
+    def on_blob(self, msg: Detections) -> None:
+        """Keep a blob box; a message without exactly one box is dropped and counted."""
+        if len(msg.labels) != 1:
+            self.blobs_dropped += 1
+            return
+        self.blobs.append(msg)
 
     def recent_detections(self) -> list[Detections]:
         """The last Detections of frames, oldest first (read in every ``update``)."""
@@ -155,9 +179,13 @@ class ManagerModule(Module):
             if sentence.strip():
                 self.tell(sentence)
         self.latest_detections()  # keeps the recent detections for "what is this"
+        while (event := self.refine_in.read(timeout=0)) is not None:
+            self.dialogue.on_refine(event.values)
+            self.publish_spoken()
         self.dialogue.poll()
         self.publish_spoken()
 
     def status(self) -> dict[str, Any]:
         return {**self.dialogue.status(), "sentences": self.sentences,
+                "blobs": {"kept": len(self.blobs), "dropped": self.blobs_dropped},
                 "services": {k: c.name for k, c in self.services.clients.items()}}

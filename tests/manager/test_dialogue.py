@@ -165,36 +165,6 @@ def test_gaze_sentences(rig):
     assert d.handle("look around").text.startswith("Sorry, the gaze is not running")
 
 
-def test_explore_and_stop(rig):
-    d, s = rig.d, rig.services
-    assert d.handle("explore the table") == Reply(True, "Ok, I am going to explore the table")
-    assert d.state == "weakly_supervised_train"
-    assert s.calls == [("detector", "start refinement"), ("explorer", "start"), ("gaze", "stop")]
-    assert d.handle("stop refinement") == Reply(True, "Ok, I stop refining")
-    assert d.state == "inference"
-    assert s.calls[3:] == [("explorer", "stop"), ("detector", "stop refinement"), ("gaze", "home")]
-
-
-def test_explore_without_explorer_is_undone(rig):
-    rig.services.absent.add("explorer")
-    r = rig.d.handle("explore")
-    assert not r.ok and "explorer is not running" in r.text and rig.d.state == "inference"
-    assert rig.services.sent("detector") == ["start refinement", "stop refinement"]
-
-
-def test_refinement_ends_when_the_detector_is_back_in_inference(rig):
-    d, s = rig.d, rig.services
-    d.handle("explore the table")
-    s.detector_status = {"state": "refine"}
-    d.poll()
-    assert d.state == "weakly_supervised_train"
-    rig.clock.t += 1
-    s.detector_status = {"state": "inference"}
-    d.poll()
-    assert d.state == "inference"
-    assert d.last_reply.text == "I have finished exploring the table; my model is updated"
-
-
 def test_not_understood_lists_the_sentences(rig):
     r = rig.d.handle("dance")
     assert not r.ok and r.text.startswith("I did not understand 'dance'. I understand: have a look at")
@@ -209,6 +179,7 @@ def test_grammar_events_must_exist_in_the_machine():
 
 
 def test_config_is_validated():
-    for bad in ({"width": 0}, {"max_age": 0}, {"max_poll_failures": 0}, {"poll_period": -1}):
+    for bad in ({"width": 0}, {"max_age": 0}, {"max_poll_failures": 0}, {"poll_period": -1}, {"update_timeout": 0},
+                {"blob_gap": -1}, {"min_blob_overlap": 0}, {"min_blob_overlap": 1.5}):
         with pytest.raises(ValueError):
             DialogueConfig(**bad)

@@ -11,19 +11,25 @@ from r1det.manager.machine import MachineSpec, build_machine
 from tests.helpers import Clock
 from tests.manager.fakes import RecordingServices
 
-IN, S, W = "inference", "supervised_train", "weakly_supervised_train"
+IN, S, W, R = "inference", "supervised_train", "weakly_supervised_train", "refinement_update"
 EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",
           "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
-          "detector_lost"]
+          "detector_lost", "exploration_finished", "exploration_failed", "peer_lost", "tracker_paused",
+          "tracker_resumed"]
+REFINEMENT_EVENTS = ["exploration_finished", "exploration_failed", "peer_lost", "tracker_paused", "tracker_resumed"]
 # state -> event -> (state after, ok)
 TABLE = {
     IN: {"train": (S, True), "forget": (IN, True), "forget_all": (IN, True), "explore": (W, True),
          "stop_refinement": (IN, False), "what_is_this": (IN, True), "where_is": (IN, True), "look_at": (IN, True),
          "look_around": (IN, True), "go_home": (IN, True), "goodbye": (IN, True), "training_finished": (IN, False),
-         "refinement_finished": (IN, False), "detector_lost": (IN, False)},
+         "refinement_finished": (IN, False), "detector_lost": (IN, False),
+         **{e: (IN, False) for e in REFINEMENT_EVENTS}},
     S: {**{e: (S, False) for e in EVENTS}, "training_finished": (IN, True), "detector_lost": (IN, False)},
-    W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (IN, True), "refinement_finished": (IN, True),
-        "detector_lost": (IN, False)},
+    W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (R, True), "exploration_finished": (R, True),
+        "exploration_failed": (R, True), "peer_lost": (R, True), "tracker_paused": (W, True),
+        "tracker_resumed": (W, True), "detector_lost": (IN, False)},
+    # refinement_finished with no outcome given: "Sorry, I could not update my model: ..."
+    R: {**{e: (R, False) for e in EVENTS}, "refinement_finished": (IN, False), "detector_lost": (IN, False)},
 }
 
 
@@ -34,7 +40,7 @@ def make_dialogue():
     return Dialogue(RecordingServices(), lambda: dets, clock=clock)
 
 
-@pytest.mark.parametrize("state", [IN, S, W])
+@pytest.mark.parametrize("state", [IN, S, W, R])
 @pytest.mark.parametrize("event", EVENTS)
 def test_transition_table(state, event):
     d = make_dialogue()
@@ -57,6 +63,8 @@ def test_refusals_say_why():
     assert d.fire("what_is_this").text == "I am learning the red mug now; wait until I know it"
     d.machine.set_state(W)
     assert d.fire("train", label="cup").text == "I am exploring the table now; say stop refinement first"
+    d.machine.set_state(R)
+    assert d.fire("explore").text == "I am updating my model now; wait until it is done"
 
 
 def test_machine_is_queued_and_has_only_the_files_triggers():
