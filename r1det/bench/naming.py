@@ -16,7 +16,10 @@ dropped by a busy machine):
    at the gaze's home as in the application after teaching (``--head object``: looking at the object).
    Every ``score_every``-th frame is scored by the detector, as the module's rate limit does; from
    ``settle`` seconds on, "what is this" is answered at each scored frame by the manager's rule
-   (:func:`r1det.manager.scene.name_at_centre` over the scored frames of the last ``window`` seconds).
+   (:func:`r1det.manager.scene.name_shown` over the scored frames of the last ``window`` seconds: per frame
+   the most confident detection on the closest blob of that frame's depth, the blobber's box; a frame with
+   no blob is answered at the image centre). ``--rule centre`` answers at the image centre alone (the
+   manager's rule before issue 11: :func:`r1det.manager.scene.name_at_centre`).
 
 Reports per object and overall: naming accuracy (answers right), the answers of the e2e test's protocol
 (five questions 1 s apart from ``settle``, right if the object is named more often than any other), and
@@ -62,6 +65,7 @@ class NamingBenchConfig:
         window: seconds of scored frames the answer is drawn from (0: the latest frame only).
         boxes: "blob" (the blobber's) or "gt" (the simulator's true boxes) for teaching.
         head: "home" (the gaze's home, as after teaching in the application) or "object" while naming.
+        rule: "blob" (the manager's: the detection on the blob, else at the centre) or "centre".
         width, height: image size. threads: torch CPU threads.
     """
 
@@ -79,6 +83,7 @@ class NamingBenchConfig:
     window: float = 1.0
     boxes: str = "blob"
     head: str = "home"
+    rule: str = "blob"
     width: int = 320
     height: int = 240
     threads: int = 2
@@ -90,8 +95,10 @@ class NamingBenchConfig:
             raise ValueError("train_frames, score_every, threads and max_teach_frames must be >= 1, preroll >= 0")
         if self.settle < 0 or self.test_seconds <= 0 or self.window < 0:
             raise ValueError("settle and window must be >= 0 seconds, test_seconds > 0")
-        if self.boxes not in ("blob", "gt") or self.head not in ("home", "object"):
-            raise ValueError(f"boxes must be blob|gt and head home|object, got {self.boxes!r}, {self.head!r}")
+        if (self.boxes, self.head, self.rule) not in {(b, h, r) for b in ("blob", "gt") for h in ("home", "object")
+                                                      for r in ("blob", "centre")}:
+            raise ValueError(f"boxes must be blob|gt, head home|object and rule blob|centre, got {self.boxes!r}, "
+                             f"{self.head!r}, {self.rule!r}")
 
     @classmethod
     def quick(cls, **overrides: Any) -> NamingBenchConfig:
@@ -156,14 +163,16 @@ def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scf
 
 def name_it(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig) -> dict[str, Any]:
     """Show ``name`` in the test motion and answer "what is this" at every scored frame after ``settle``."""
-    from r1det.manager.scene import name_at_centre
+    from r1det.manager.scene import name_shown
+    from r1det.perception.blob import closest_blob
 
     info = sim.scene_handheld(name, cfg.test_motion, seed)
     rate = sim.config.rate_hz
     n = round((cfg.settle + cfg.test_seconds) * rate)
     scored: list[tuple[float, np.ndarray, np.ndarray, list[str]]] = []
+    blobs: list[np.ndarray | None] = []  # the blob box of each scored frame (None: none, or --rule centre)
     answers: list[tuple[float, str | None]] = []
-    centre: list[str] = []  # the label at the centre of each scored frame alone ("-": none)
+    centre: list[str] = []  # the label the rule gives each scored frame alone ("-": none)
     predict_s = 0.0
     for k in range(1, n + 1):
         if cfg.head == "home" and home is not None:
@@ -177,10 +186,14 @@ def name_it(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig) -
         dets = detector.predict(frame.cameras["head"].rgb)
         predict_s += time.perf_counter() - t0
         scored.append((t, dets.boxes.numpy(), dets.scores.numpy(), list(dets.labels)))
-        centre.append(name_at_centre([scored[-1][1:]], cfg.width, cfg.height) or "-")
+        blob = closest_blob(frame.cameras["head"].depth) if cfg.rule == "blob" else None
+        blobs.append(None if blob is None else np.asarray(blob.box, np.float32))
+        centre.append(name_shown([scored[-1][1:]], blobs[-1:], cfg.width, cfg.height) or "-")
         if t >= cfg.settle:
-            recent = [s[1:] for s in scored if s[0] > t - cfg.window - 1e-9] if cfg.window > 0 else [scored[-1][1:]]
-            answers.append((t, name_at_centre(recent, cfg.width, cfg.height)))
+            first = next(i for i, s in enumerate(scored) if s[0] > t - cfg.window - 1e-9) if cfg.window > 0 \
+                else len(scored) - 1
+            recent = [s[1:] for s in scored[first:]]
+            answers.append((t, name_shown(recent, blobs[first:], cfg.width, cfg.height)))
     right = [a == name for _, a in answers]
     asked = [next(a for t, a in answers if t >= cfg.settle + q - 1e-9) for q in range(5)
              if any(t >= cfg.settle + q - 1e-9 for t, _ in answers)]
@@ -270,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--boxes", choices=["blob", "gt"], help="teach from the blobber's boxes (default) or the true ones")
     p.add_argument("--head", choices=["home", "object"],
                    help="head while naming: the gaze's home (default) or on the object")
+    p.add_argument("--rule", choices=["blob", "centre"],
+                   help="the answering rule: the detection on the blob (default, the manager's) or at the centre")
     p.add_argument("--threads", type=int, help="torch CPU threads (default 2)")
     p.add_argument("--weights", help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -280,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
 
     given = {k: v for k, v in {"n_objects": a.objects, "train_frames": a.train_frames, "teach_seed": a.teach_seed,
                                "test_seed": a.test_seed, "window": a.window, "boxes": a.boxes, "head": a.head,
-                               "threads": a.threads}.items() if v is not None}
+                               "rule": a.rule, "threads": a.threads}.items() if v is not None}
     try:
         cfg = NamingBenchConfig.quick(**given) if a.quick else NamingBenchConfig(**given)
         defaults = config_to_dict(DetectorServiceConfig())
@@ -294,8 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     res["loadavg_before"], res["loadavg_after"] = load_before, os.getloadavg()
     res["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs"
     print(f"r1det naming benchmark: teach {cfg.n_objects} objects from {cfg.boxes} boxes ({cfg.teach_motion}, "
-          f"{cfg.train_frames} frames), name them in {cfg.test_motion} (answers over {cfg.window:g} s, head at "
-          f"{cfg.head}); teaching settings: " + ", ".join(f"{k}={res['service_config'][k]}" for k in TEACHING_KEYS))
+          f"{cfg.train_frames} frames), name them in {cfg.test_motion} (answers over {cfg.window:g} s by the "
+          f"{cfg.rule} rule, head at {cfg.head}); teaching settings: "
+          + ", ".join(f"{k}={res['service_config'][k]}" for k in TEACHING_KEYS))
     print(f"machine: {res['machine']}; load average {load_before[0]:.2f} -> {res['loadavg_after'][0]:.2f}; "
           f"wall {res['wall_s']:.0f} s")
     print(format_table(res))

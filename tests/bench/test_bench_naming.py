@@ -17,6 +17,7 @@ def test_quick_run_writes_every_field(weights, tmp_path, capsys):
     r = json.loads(out.read_text())
     assert len(r["objects"]) == 2
     assert r["service_config"]["train_stride"] == 2 and r["config"]["train_frames"] == 4
+    assert r["config"]["rule"] == "blob"  # the manager's rule: the detection on the blob
     for name in r["objects"]:
         t, n = r["per_object"][name]["teach"], r["per_object"][name]["name"]
         assert t["learned"] and t["samples"] == 4 and len(t["ious"]) == 4
@@ -36,4 +37,6 @@ def test_bad_settings_are_refused():
         NamingBenchConfig(n_objects=0)
     with pytest.raises(ValueError, match="boxes"):
         NamingBenchConfig(boxes="none")
+    with pytest.raises(ValueError, match="rule"):
+        NamingBenchConfig(rule="nearest")
     assert NamingBenchConfig.quick().n_objects == 3
