@@ -192,6 +192,7 @@ class Dialogue:
         self._refining = False
         self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
         self._peer_turn = 0
+        self._idle_polls = 0                       # polls in a row that found the detector not refining
         self._last_refinement: object = None      # the detector's last_refinement, as last polled
         self._last_error = ""
         self.paused: str | None = None             # the cause of the tracker's pause, while a human is asked
@@ -291,7 +292,9 @@ class Dialogue:
                 self.fire("training_finished", last_trained=str(info.get("last_trained") or ""))
         elif self.state == "weakly_supervised_train":
             self._note_refinement(info)
-            if info.get("state") == "inference":  # restarted, or stopped by someone else: nothing to wait for
+            # restarted, or stopped by someone else; not one stale reply of before `start refinement`
+            self._idle_polls = self._idle_polls + 1 if info.get("state") == "inference" else 0
+            if self._idle_polls >= self.config.max_poll_failures:
                 self.fire("exploration_failed", why="the detector is not refining any more")
             else:
                 self._poll_peer()
@@ -450,6 +453,7 @@ class Dialogue:
         self._ask("gaze", "stop", required=False)  # the explorer drives the head now
         self._refining = True
         self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
+        self._idle_polls = 0
         self.paused, self.exploration, self._wait = None, None, None
         self._last_refinement, self._last_error = None, ""
         self._ok("explore")

@@ -237,6 +237,8 @@ def test_a_detector_that_stopped_refining_by_itself_ends_the_exploration(rig):
     rig.explore()
     s.detector_status = {"state": "inference", "last_error": ""}  # e.g. restarted: it forgot the refinement
     s.refuse["stop refinement"] = "I am not refining now"
+    rig.tick(2)  # not at once: one reply may be stale
+    assert d.state == "weakly_supervised_train"
     rig.tick()
     assert d.state == "refinement_update"
     assert d.last_reply.text == "I could not go on exploring the table (the detector is not refining any more)"
