@@ -103,9 +103,10 @@ def test_missing_modules_fail_clearly_and_training_changes_state(app, node, proc
     assert worker["running"] and worker["steps"] > 0 and worker["errors"] == 0
     assert status(gaze)["mode"] == "track-blob"  # still looking at the object in the hand
 
-    # exploring needs the explorer too: it is absent, so the refinement is undone and the state stays
+    # exploring needs the selector, tracker and explorer too: the selector (started after the detector) is
+    # absent, so the refinement is undone and the state stays
     reply = manager.call("explore the table")
-    assert reply.startswith("fail Sorry, the explorer is not running (no RPC port /exploration/rpc")
+    assert reply.startswith("fail Sorry, the selector is not running (no RPC port /WSModule/rpc")
     assert status(detector)["state"] == "inference"  # "start refinement" was undone by "stop refinement"
     assert status(manager)["state"] == "inference"
 
