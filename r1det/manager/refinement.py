@@ -10,11 +10,11 @@ The protocol the refinement modules share, as the manager sees it:
   started) or ``ok refinement stopped: no annotated frames, the model is unchanged``; its ``status`` then
   reports ``"state": "refine"`` until the job is over, then ``"inference"`` with ``last_refinement``
   (``{"images": N, "by": {"self": a, "tracker": b, "human:alice": c, ...}, "refused": r, "seconds": t}``,
-  optionally ``"rounds"``, a counter of finished updates) and ``last_error`` ("" unless the job failed).
+  optionally ``"round"``, a counter of finished updates) and ``last_error`` ("" unless the job failed).
 
 The race: a status reply may still show the state before the stop for a moment. The update is over only
 when the detector reports ``inference`` *and* its ``last_refinement`` is newer than the one it reported
-before the stop (a larger ``rounds`` when both carry it, otherwise a different value), or its
+before the stop (a larger ``round`` when both carry it, otherwise a different value), or its
 ``last_error`` changed to a non-empty text. A detector whose status has no ``last_refinement`` at all (an
 older one) is done at its first ``inference``.
 """
@@ -107,8 +107,8 @@ def newer(last: Any, before: Any) -> bool:
         return False
     if not isinstance(before, dict):
         return True
-    if isinstance(last.get("rounds"), Integral) and isinstance(before.get("rounds"), Integral):
-        return int(last["rounds"]) > int(before["rounds"])
+    if isinstance(last.get("round"), Integral) and isinstance(before.get("round"), Integral):
+        return int(last["round"]) > int(before["round"])
     return last != before
 
 

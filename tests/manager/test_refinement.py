@@ -101,9 +101,9 @@ def test_stop_refinement_asks_for_the_update_and_waits_for_it(rig):
     assert d.state == "inference" and d.last_reply == Reply(True, "I updated my model with 12 new images (0 from you)")
 
 
-def test_a_rounds_counter_tells_a_new_update_from_the_previous_one(rig):
+def test_a_round_counter_tells_a_new_update_from_the_previous_one(rig):
     d, s = rig.d, rig.services
-    old = {**DONE["last_refinement"], "rounds": 1}
+    old = {**DONE["last_refinement"], "round": 1}
     s.detector_status = {**REFINING, "last_refinement": old}
     assert d.handle("explore").ok
     s.replies[("detector", "stop refinement")] = UPDATING
@@ -111,7 +111,7 @@ def test_a_rounds_counter_tells_a_new_update_from_the_previous_one(rig):
     s.detector_status = {**DONE, "last_refinement": old}  # inference with the previous round's record
     rig.tick(2)
     assert d.state == "refinement_update"
-    s.detector_status = {**DONE, "last_refinement": {**old, "rounds": 2, "images": 5, "by": {"teacher": 5}}}
+    s.detector_status = {**DONE, "last_refinement": {**old, "round": 2, "images": 5, "by": {"teacher": 5}}}
     rig.tick()
     assert d.state == "inference" and d.last_reply.text == "I updated my model with 5 new images (5 from you)"
 

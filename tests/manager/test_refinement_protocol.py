@@ -38,8 +38,8 @@ def test_stop_reply_and_human_images():
 
 def test_newer_and_outcome():
     assert newer({"images": 1}, None) and not newer(None, None)
-    assert newer({"images": 1, "rounds": 2}, {"images": 1, "rounds": 1})
-    assert not newer({"images": 9, "rounds": 1}, {"images": 1, "rounds": 1})  # the counter decides
+    assert newer({"images": 1, "round": 2}, {"images": 1, "round": 1})
+    assert not newer({"images": 9, "round": 1}, {"images": 1, "round": 1})  # the counter decides
     assert not newer({"images": 1}, {"images": 1}) and newer({"images": 2}, {"images": 1})
     wait = UpdateWait(True, 4, before={"images": 1}, error_before="")
     assert update_outcome(wait, {"state": "refine"}) is None
