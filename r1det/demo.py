@@ -159,7 +159,7 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: boo
                   f"box, IoU >= 0.7 on {100 * frac:.0f}% of them.")
         scores = None
         if refine and learned:
-            figure = data_home() / "demo" / "refinement_map.png"
+            figure = data_home() / "refinement_map.png"  # the demo's data dir (see main)
             scores = refinement_story(node, group, timeout=learn_timeout * 3, figure=figure)
         if keep:
             print("\nThe application keeps running; Ctrl-C stops it. Try: r1det rpc /manager/rpc "

@@ -64,6 +64,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
         classes = _status(clients["detector"]).get("classes", [])
         print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
         clients["sim"].call(f"scene table {group} {arrangement}")
+        time.sleep(1.0)  # frames of the person's scene still on their way through the detector
         before.start()
         t0 = time.monotonic()
         if not _say(clients["manager"], "explore the table").startswith("ok"):

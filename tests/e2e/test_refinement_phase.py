@@ -54,6 +54,7 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
 
     # the table: every object of the group, two of them known; the model's guesses while exploring are "before"
     assert sim.call(f"scene table {GROUP} A").startswith("ok")
+    time.sleep(1.0)  # frames of the person's scene still on their way through the detector
     before = LiveScore(node, "/t/before", detections="/detection/refine/predictions:o")
     after = LiveScore(node, "/t/after", detections="/detection/dets:o")
     before.start()
