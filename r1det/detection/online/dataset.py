@@ -16,7 +16,14 @@ import torch
 from r1det.detection.online.box_refiner import match_regression_samples
 from r1det.detection.online.minibootstrap import negative_mask
 
-__all__ = ["Frame", "DetectionDataset"]
+__all__ = ["Frame", "DetectionDataset", "PARTIAL_SOURCE"]
+
+#: ``Frame.source`` of a frame annotated only with what the detector itself was sure of (a self-label of the
+#: refinement). Such a frame says nothing about what it did not find: its background is a negative only for
+#: the classes it labels. (Taken as negatives for every class, 30 self-labels of the one object the model
+#: knew well turned the other objects of the table into background and the classes the teacher had just
+#: added to AP 0; tests/e2e/test_refinement_phase.py.)
+PARTIAL_SOURCE = "refine:self"
 
 
 @dataclass
@@ -134,7 +141,8 @@ class DetectionDataset:
         """Up to n negatives of the class drawn uniformly without replacement from all frames.
 
         A proposal is a negative when its IoU with every GT box of the class in its frame is below
-        ``iou_threshold``; frames without the class give all their proposals.
+        ``iou_threshold``; frames without the class give all their proposals, except partial ones
+        (:data:`PARTIAL_SOURCE`), which give none.
         Returns:
             Tensor[min(n, available), D] float32, grouped by frame (callers shuffle).
         """
@@ -142,7 +150,10 @@ class DetectionDataset:
         counts = []
         for f in self.frames:
             gt = f.gt_of(label)
-            if gt.numel() == 0:
+            if gt.numel() == 0 and f.source == PARTIAL_SOURCE:
+                valid.append(torch.zeros(0, dtype=torch.long))
+                counts.append(0)
+            elif gt.numel() == 0:
                 valid.append(None)
                 counts.append(f.proposals.shape[0])
             else:

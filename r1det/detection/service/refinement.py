@@ -12,7 +12,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from r1det.detection.online.dataset import Frame
+from r1det.detection.online.dataset import PARTIAL_SOURCE, Frame
 from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.commands import valid_label
 
@@ -135,8 +135,15 @@ class RefinementSession:
         with self._lock:
             for (seq, sample), frame in zip(todo, frames):
                 if self._samples.get(seq) is sample:  # not annotated again meanwhile
-                    self._prepared[seq] = frame
+                    self._prepared[seq] = self._mark(seq, frame)
         return True
+
+    def _mark(self, seq: int, frame: Frame) -> Frame:
+        """Under the lock: a self-labelled frame is partial (see ``PARTIAL_SOURCE``): its background is no
+        negative of the classes it does not label."""
+        if self._annotator.get(seq) == "self":
+            frame.source = PARTIAL_SOURCE
+        return frame
 
     def frames(self, detector: OnlineDetector) -> list[Frame]:
         """Every annotated frame, extracted (what is left is extracted now; the caller holds the detector
@@ -146,7 +153,9 @@ class RefinementSession:
             prepared = dict(self._prepared)
         rest = [(seq, s) for seq, s in samples if seq not in prepared]
         if rest:
-            prepared.update(zip((seq for seq, _ in rest), detector.prepare_refinement([s for _, s in rest])))
+            extracted = detector.prepare_refinement([s for _, s in rest])
+            with self._lock:
+                prepared.update((seq, self._mark(seq, f)) for (seq, _), f in zip(rest, extracted))
         return [prepared[seq] for seq, _ in samples]
 
     def status(self) -> dict[str, int]:

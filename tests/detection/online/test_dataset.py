@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from r1det.detection.online.dataset import DetectionDataset, Frame
+from r1det.detection.online.dataset import PARTIAL_SOURCE, DetectionDataset, Frame
 
 D = 3
 
@@ -58,6 +58,17 @@ def test_negatives_over_the_whole_dataset(dataset):
     assert few.shape == (2, D) and ids(few) <= {2, 3, 100, 101, 201}
     assert ids(dataset.sample_negatives("b", 1000, 0.3, gen)) == {0, 1, 2, 3, 100, 200}
     assert DetectionDataset(D).sample_negatives("a", 10, 0.3, gen).shape == (0, D)
+
+
+def test_a_self_labelled_frame_gives_negatives_only_to_the_classes_it_labels(dataset):
+    # the detector found b only: a may well be on this frame, unseen, so none of its proposals is a negative of a
+    dataset.add([frame([[0, 0, 20, 20], [30, 30, 40, 40], [70, 0, 90, 20]], [[30, 30, 40, 40]], ["b"],
+                       PARTIAL_SOURCE, 400)])
+    gen = torch.Generator().manual_seed(0)
+    assert ids(dataset.sample_negatives("a", 1000, 0.3, gen)) == {2, 3, 100, 101, 201}  # as without it
+    assert {400, 402} <= ids(dataset.sample_negatives("b", 1000, 0.3, gen))  # b's background on it: negatives
+    assert 401 not in ids(dataset.sample_negatives("b", 1000, 0.3, gen))
+    assert dataset.positives("b").shape == (3, D)
 
 
 def test_regression_samples_include_gt(dataset):

@@ -350,4 +350,5 @@ def test_refinement_validates_counts_by_annotator_and_takes_late_annotations(ext
     assert st["last_refinement"]["by"] == {"self": 1, "tracker": 1, "teacher": 1, "human:ada": 1}
     last = st["last_refinement"]
     assert (last["images"], last["human"], last["round"]) == (4, 2, 1)
-    assert len([f for f in svc.detector.dataset.frames if f.source == "refine"]) == 4
+    assert sorted(f.source for f in svc.detector.dataset.frames if f.source.startswith("refine")) == [
+        "refine", "refine", "refine", "refine:self"]  # a self-label is partial: see PARTIAL_SOURCE
