@@ -29,7 +29,7 @@ import numpy as np
 
 from r1det.bus import SeqJoin
 from r1det.bus.messages import Annotation, AnnotationRequest, Detections, Image
-from r1det.detection.service.commands import _LABEL
+from r1det.detection.service.commands import valid_label
 
 ACTIONS = ("ask", "self", "skip")
 #: why an image is asked, in the order the policy checks them
@@ -40,11 +40,6 @@ REFUSALS = ("bad_image", "size_mismatch", "box_outside", "bad_label", "bad_score
 #: plus one bin below and one above (FALKON scores are > 0 by default and rarely above 1.5)
 HIST_EDGES = tuple(round(0.05 * k, 2) for k in range(41))
 _BOX_SLACK = 0.5  # pixels a box may reach past the image border (rounding of refined boxes)
-
-
-def valid_label(label: str) -> bool:
-    """The detector's label rule: 1-64 letters, digits, ``_ . -``, the first a letter or a digit."""
-    return isinstance(label, str) and _LABEL.match(label) is not None
 
 
 @dataclass(frozen=True)

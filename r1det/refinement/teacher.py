@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from r1det.bus.messages import Annotation, AnnotationRequest, GroundTruth
-from r1det.refinement.selection import valid_label
+from r1det.detection.service.commands import valid_label
 
 #: why a request got no answer
 DROPS = ("no_truth", "bad_request", "duplicate")

@@ -54,13 +54,12 @@ import numpy as np
 
 from r1det.boxes import clip, iou
 from r1det.bus.messages import Annotation, AnnotationRequest, Image
+from r1det.detection.service.commands import valid_label
 
 log = logging.getLogger(__name__)
 
 #: the causes of an ask sent to a human, in the order they are checked
 CAUSES: tuple[str, ...] = ("no_tracks", "track_failed", "overlap", "too_old")
-#: a label as the detector trains it (r1det/detection/service/commands.py): 1-64 of letters, digits, _ . -
-LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _EDGE_TOLERANCE_PX = 1.0  # a human's box may reach this far past the image border (then it is clipped)
 
 
@@ -221,7 +220,7 @@ def check_boxes(boxes: np.ndarray, labels: list[str], width: int, height: int) -
     tol = _EDGE_TOLERANCE_PX
     if (b[:, :2] < -tol).any() or (b[:, 2] > width + tol).any() or (b[:, 3] > height + tol).any():
         return f"a box lies outside the {width}x{height} image"
-    bad = [lab for lab in labels if not isinstance(lab, str) or not LABEL.match(lab)]
+    bad = [lab for lab in labels if not valid_label(lab)]
     if bad:
         return f"labels must be 1-64 letters, digits, '_', '.', '-' (first a letter or digit): {bad[:3]}"
     return None
@@ -566,5 +565,5 @@ def image_of(msg: Image) -> np.ndarray | None:
     return msg.data
 
 
-__all__ = ["AnnotationTracker", "TrackerConfig", "Actions", "FrameTracks", "CAUSES", "LABEL",
+__all__ = ["AnnotationTracker", "TrackerConfig", "Actions", "FrameTracks", "CAUSES",
            "quality_cause", "check_boxes", "image_of"]
