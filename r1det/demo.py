@@ -33,7 +33,7 @@ import numpy as np
 from r1det.boxes import pair_iou
 from r1det.bus import Detections, GroundTruth, SeqJoin
 from r1det.bus.config import data_home, load_bus_config
-from r1det.demo_refine import refinement_story
+from r1det.demo_refine import refinement_story, rpc_status, say
 from r1det.launcher import Launcher, load_manifest
 
 
@@ -81,18 +81,6 @@ class BlobQuality:
         self._thread.join(2)
 
 
-def _status(client) -> dict:
-    reply = client.request("status")
-    return reply.json() if reply.ok else {}
-
-
-def _say(manager, sentence: str) -> str:
-    print(f'  Teacher: "{sentence}"')
-    reply = manager.call(sentence)
-    print(f"  Robot:   {reply.removeprefix('ok ').removeprefix('fail ')}")
-    return reply
-
-
 def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: bool = True) -> int:
     launcher = Launcher(load_manifest(manifest), load_bus_config())
     quality = None
@@ -112,7 +100,7 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: boo
         quality = BlobQuality(node)
         print(f"\nDemo: the teacher shows the {len(objects)} objects of test group {group} "
               f"({', '.join(spoken.values())}) and the robot learns them.\n")
-        _say(manager, "forget all objects")
+        say(manager, "forget all objects")
         learned: dict[str, float] = {}
         all_ious: list[float] = []
         for k, obj in enumerate(objects):
@@ -121,14 +109,14 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: boo
             time.sleep(0.5)  # the head turns towards the object
             quality.watch(obj)
             t0 = time.monotonic()
-            if not _say(manager, f"have a look at this {spoken[obj]}").startswith("ok"):
+            if not say(manager, f"have a look at this {spoken[obj]}").startswith("ok"):
                 continue
-            while _status(manager).get("state") != "inference" and time.monotonic() - t0 < learn_timeout:
+            while rpc_status(manager).get("state") != "inference" and time.monotonic() - t0 < learn_timeout:
                 time.sleep(0.2)
             took = time.monotonic() - t0
-            last = _status(manager).get("last_reply") or ""
+            last = rpc_status(manager).get("last_reply") or ""
             print(f"  Robot:   {last.removeprefix('ok ').removeprefix('fail ')}")
-            record = next((r for r in reversed(_status(detector).get("learned", [])) if r["label"] == obj), None)
+            record = next((r for r in reversed(rpc_status(detector).get("learned", [])) if r["label"] == obj), None)
             ious = quality.ious()
             quality.watch("")
             all_ious += ious
@@ -139,14 +127,14 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: boo
                       f"blob's box while extracting their features, then {record['train_s']:.1f} s to finish and "
                       f"train; the blob box matched the true box, IoU >= 0.7, in {good}/{len(ious)} frames)")
             else:
-                print(f"  (not learned after {took:.1f} s; detector: {_status(detector).get('last_error')})")
+                print(f"  (not learned after {took:.1f} s; detector: {rpc_status(detector).get('last_error')})")
         answers = {}
         print("\n[test] each object is shown again, in a motion not used for teaching (3D rotation)")
         for k, obj in enumerate(objects):
             sim.call(f"scene handheld {obj} rotation3d {100 + k}")
             time.sleep(2.0)  # fresh detections of the new view
             print(f"\n  (the teacher holds the {spoken[obj]})")
-            reply = _say(manager, "what is this")
+            reply = say(manager, "what is this")
             answers[obj] = reply == f"ok It is the {spoken[obj]}"
         print("\nSummary")
         for obj in objects:

@@ -22,12 +22,12 @@ from r1det.eval.annotation_sheet import AnnotationLog
 from r1det.eval.live import LiveResult, LiveScore, describe
 
 
-def _status(client) -> dict[str, Any]:
+def rpc_status(client) -> dict[str, Any]:
     reply = client.request("status")
     return reply.json() if reply.ok else {}
 
 
-def _stats(client) -> dict[str, Any]:
+def rpc_stats(client) -> dict[str, Any]:
     reply = client.request("stats")
     return reply.json() if reply.ok else {}
 
@@ -41,7 +41,7 @@ def _wait(predicate, timeout: float, period: float = 0.5) -> bool:
     return False
 
 
-def _say(manager, sentence: str) -> str:
+def say(manager, sentence: str) -> str:
     print(f'  Teacher: "{sentence}"')
     reply = manager.call(sentence)
     print(f"  Robot:   {reply.removeprefix('ok ').removeprefix('fail ')}")
@@ -61,13 +61,13 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
     after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
     annotations = AnnotationLog(node, "/demo/log", ["/WSModule/annotations:o", "/AnnotationsPropagator/annotations:o"])
     try:
-        classes = _status(clients["detector"]).get("classes", [])
+        classes = rpc_status(clients["detector"]).get("classes", [])
         print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
         clients["sim"].call(f"scene table {group} {arrangement}")
         time.sleep(1.0)  # frames of the person's scene still on their way through the detector
         before.start()
         t0 = time.monotonic()
-        if not _say(clients["manager"], "explore the table").startswith("ok"):
+        if not say(clients["manager"], "explore the table").startswith("ok"):
             return None
         while speak.read(timeout=0) is not None:
             pass  # the reply just printed
@@ -81,7 +81,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
                 if asks <= 3 or not text.startswith("I am not sure"):
                     print(f"  Robot:   {text}" + ("  (the simulated teacher draws the boxes)"
                                                   if text.startswith("I am not sure") else ""))
-            return _status(clients["manager"]).get("state") == "inference"
+            return rpc_status(clients["manager"]).get("state") == "inference"
 
         if not _wait(refining, timeout):
             print(f"  (the refinement did not end within {timeout:g} s)")
@@ -90,15 +90,15 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
             print(f"  (the robot asked for help {asks} times in all)")
         took = time.monotonic() - t0
         scored_before = before.stop(classes)
-        stats = {name: _stats(clients[name]) for name in ("selector", "tracker", "teacher")}
-        stats["detector"] = _status(clients["detector"])
+        stats = {name: rpc_stats(clients[name]) for name in ("selector", "tracker", "teacher")}
+        stats["detector"] = rpc_status(clients["detector"])
         last = stats["detector"].get("last_refinement") or {}
         print(f"  ({took:.0f} s: exploring, annotating and updating the model)")
         print("\n[refine] the model is scored again on the same views (the explorer repeats its trajectory)")
         clients["gaze"].call("stop")
         after.start()
         clients["explorer"].call("start")
-        _wait(lambda: _status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
+        _wait(lambda: rpc_status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
         scored_after = after.stop(classes)
         _report(stats, last, scored_before, scored_after)
         if figure is not None:
