@@ -24,8 +24,9 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -127,9 +128,10 @@ class _SimClock:
         return self.t
 
 
-def run_tracker(algorithm: str, sequences: Sequence[Sequence[Frame]], max_time: float) -> Result:
+def run_tracker(algorithm: str, sequences: Sequence[Sequence[Frame]], max_time: float,
+                tick: Callable[[], None] = lambda: None) -> Result:
     """The annotation tracker with ``algorithm`` on every sequence, asked about every frame, the human
-    answering from the truth."""
+    answering from the truth; ``tick`` is called after each frame (progress)."""
     res = Result(algorithm)
     for seq_frames in sequences:
         clock = _SimClock()
@@ -157,6 +159,7 @@ def run_tracker(algorithm: str, sequences: Sequence[Sequence[Frame]], max_time: 
                 t0 = time.perf_counter()
                 tr.on_reply(reply)  # re-initialises the tracks (their init time counts as tracking)
                 res.track_s += time.perf_counter() - t0
+            tick()
     return res
 
 
@@ -174,24 +177,32 @@ def summarise(res: Result) -> dict[str, Any]:
             "asks_per_100_by_cause": {c: round(100 * n / max(1, res.frames), 2) for c, n in res.asks.items()}}
 
 
-def pick_default(rows: Sequence[Mapping[str, Any]], min_fps: float = 15.0, map_margin: float = 0.05) -> str:
+def label_yield(row: Mapping[str, Any]) -> float:
+    """The share of frames the tracker labels right by itself: propagated share x mAP of its boxes.
+
+    Neither extreme scores well: a tracker that gives up whenever unsure (exact boxes, many human asks)
+    and one that never gives up but drifts (few asks, wrong boxes) both label few frames right."""
+    return float(row["propagated_frac"]) * float(row["map"] or 0.0)
+
+
+def pick_default(rows: Sequence[Mapping[str, Any]], min_fps: float = 15.0) -> str:
     """The trade-off: among the trackers that keep up with the stream (``min_fps`` frames/s with the
-    group's objects) and reach within ``map_margin`` of the best mAP among them, the one whose
-    quality check fires least (fewest human annotations); ties by mAP, then speed."""
-    fast = [r for r in rows if r["map"] is not None and (r["fps"] or 0) >= min_fps] or \
-        [r for r in rows if r["map"] is not None]
-    best = max(r["map"] for r in fast)
-    good = [r for r in fast if r["map"] >= best - map_margin]
-    return str(min(good, key=lambda r: (r["asks_per_100"], -r["map"], -(r["fps"] or 0)))["algorithm"])
+    group's objects; all of them if none does), the one with the highest :func:`label_yield`; ties by
+    fewer asks, then speed."""
+    scored = [r for r in rows if r["map"] is not None]
+    fast = [r for r in scored if (r["fps"] or 0) >= min_fps] or scored
+    return str(max(fast, key=lambda r: (round(label_yield(r), 4), -r["asks_per_100"], r["fps"] or 0))["algorithm"])
 
 
 def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
-    head = ["tracker", "mAP %", "propagated %", "frames/s", "objects", "asks/100"] + [f"{c}/100" for c in CAUSES]
+    head = ["tracker", "mAP %", "propagated %", "labelled right %", "frames/s", "objects", "asks/100"]
+    head += [f"{c}/100" for c in CAUSES]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["algorithm"], "-" if r["map"] is None else f"{100 * r['map']:.1f}",
-                 f"{100 * r['propagated_frac']:.1f}", f"{r['fps']}", f"{r['mean_objects']:.1f}",
-                 f"{r['asks_per_100']:.1f}"] + [f"{r['asks_per_100_by_cause'][c]:.1f}" for c in CAUSES]
+                 f"{100 * r['propagated_frac']:.1f}", f"{100 * label_yield(r):.1f}", f"{r['fps']}",
+                 f"{r['mean_objects']:.1f}", f"{r['asks_per_100']:.1f}"]
+        cells += [f"{r['asks_per_100_by_cause'][c]:.1f}" for c in CAUSES]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -230,7 +241,10 @@ def write_png(rows: Sequence[Mapping[str, Any]], path: str, title: str) -> None:
     plt.close(fig)
 
 
-def run(cfg: TrackerBenchConfig) -> dict[str, Any]:
+def run(cfg: TrackerBenchConfig, progress: bool = True) -> dict[str, Any]:
+    """Render the sequences, then run every tracker on them; ``progress``: bars on stderr."""
+    from tqdm import tqdm
+
     from r1det.refinement.cvtrackers import available_algorithms
     from r1det.sim import Simulator
     from r1det.sim.config import SimConfig
@@ -242,9 +256,14 @@ def run(cfg: TrackerBenchConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     with Simulator(SimConfig(rate_hz=cfg.rate_hz)) as sim:
         sequences = [render_sequence(sim, g, cfg.arrangement, TABLE_VIEWS[:cfg.views], cfg.frames_per_view)
-                     for g in cfg.groups]
+                     for g in tqdm(cfg.groups, desc="render table sequences", unit="group", disable=not progress,
+                                   file=sys.stderr)]
     render_s = time.perf_counter() - t0
-    rows = [summarise(run_tracker(a, sequences, cfg.max_time)) for a in algorithms]
+    rows = []
+    n_frames = sum(len(s) for s in sequences)
+    for a in algorithms:
+        with tqdm(total=n_frames, desc=f"track {a}", unit="frame", disable=not progress, file=sys.stderr) as bar:
+            rows.append(summarise(run_tracker(a, sequences, cfg.max_time, tick=bar.update)))
     return {"config": asdict(cfg), "views": list(TABLE_VIEWS[:cfg.views]), "render_s": round(render_s, 1),
             "gt_objects_mean": round(float(np.mean([len(f.labels) for s in sequences for f in s])), 2),
             "rows": rows, "default": pick_default(rows)}
@@ -287,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {res['machine']}; load average {load_before[0]:.2f} -> {res['loadavg_after'][0]:.2f}; "
           f"wall {res['wall_s']:.0f} s (rendering {res['render_s']:.0f} s)")
     print(format_table(res["rows"]))
-    print(f"default (fewest asks among those >= 15 frames/s within 5 mAP points of the best): {res['default']}")
+    print(f"default (most frames labelled right, propagated x mAP, among those >= 15 frames/s): {res['default']}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from r1det.bench.tracker import TABLE_VIEWS, TrackerBenchConfig, main, pick_default
+from r1det.bench.tracker import TABLE_VIEWS, TrackerBenchConfig, label_yield, main, pick_default
 
 
 def test_tiny_run_writes_every_field(tmp_path, capsys):
@@ -26,13 +26,18 @@ def test_tiny_run_writes_every_field(tmp_path, capsys):
     assert "| medianflow |" in capsys.readouterr().out
 
 
-def test_the_default_is_the_fewest_asks_among_fast_and_accurate_trackers():
-    def row(name, m, fps, asks):
-        return {"algorithm": name, "map": m, "fps": fps, "asks_per_100": asks}
-    rows = [row("slow_best", 0.99, 2.0, 1.0), row("fast_bad", 0.60, 90.0, 1.0),
-            row("fast_good", 0.95, 40.0, 6.0), row("fast_good_fewer", 0.92, 20.0, 3.0)]
-    assert pick_default(rows) == "fast_good_fewer"
-    assert pick_default([row("only_slow", 0.5, 1.0, 9.0)]) == "only_slow"
+def test_the_default_labels_most_frames_right_among_fast_trackers():
+    def row(name, m, prop, fps, asks):
+        return {"algorithm": name, "map": m, "propagated_frac": prop, "fps": fps, "asks_per_100": asks}
+    rows = [row("slow_best", 0.99, 0.99, 2.0, 1.0),          # too slow for the stream
+            row("drifts", 0.60, 0.99, 90.0, 1.0),            # never gives up, wrong boxes: yield 0.59
+            row("gives_up", 0.98, 0.68, 160.0, 31.5),        # exact, but a human for a third of the frames: 0.67
+            row("balanced", 0.91, 0.97, 260.0, 3.0)]         # 0.88
+    assert pick_default(rows) == "balanced"
+    assert label_yield(rows[3]) == pytest.approx(0.91 * 0.97)
+    assert pick_default([row("only_slow", 0.5, 0.9, 1.0, 9.0)]) == "only_slow"
+    ties = [row("more_asks", 0.9, 1.0, 50.0, 5.0), row("fewer_asks", 0.9, 1.0, 20.0, 2.0)]
+    assert pick_default(ties) == "fewer_asks"
 
 
 def test_bad_settings_are_refused():
