@@ -2,10 +2,13 @@
 
 For every test group's arrangements A and B, the explorer (:class:`r1det.refinement.exploration.Explorer`)
 walks the trajectory on the in-process simulator: one command per simulated frame (30 frames/s of
-simulated time, the module's rate), the joints read back each frame. Per step it reports the simulated
-seconds to reach the pose (within the file's tolerance) and, at the middle of the dwell, how many of the
-group's objects have a ground-truth box in the head camera (and how many of those lie wholly inside the
-image, not cut by its border). ``--sheet`` writes a contact sheet of the head view at each step for one group.
+simulated time, the module's rate), the joints read back each frame, and the detector's scoring stood in
+for by one scored frame every ``1 / scored_rate`` simulated seconds (``--scored-rate``, default 6: what the
+detector scores in the demo on 2 idle cores), so a view is held as the module holds it. Per step it
+reports the simulated seconds to reach the pose (within the file's tolerance) and, at the middle of the
+dwell, how many of the group's objects have a ground-truth box in the head camera (and how many of those
+lie wholly inside the image, not cut by its border). ``--sheet`` writes a contact sheet of the head view
+at each step for one group.
 """
 from __future__ import annotations
 
@@ -16,8 +19,9 @@ from typing import Any
 _IN_FRAME_MARGIN_PX = 0.5
 
 
-def walk(sim, explorer, group: int, arrangement: str, max_s: float = 120.0) -> dict[str, Any]:
-    """Run ``explorer`` from the table scene's start pose to the end on ``sim``.
+def walk(sim, explorer, group: int, arrangement: str, max_s: float = 300.0, scored_rate: float = 6.0) -> dict[str, Any]:
+    """Run ``explorer`` from the table scene's start pose to the end on ``sim``; ``scored_rate``: frames the
+    detector scores a second (simulated), fed to :meth:`~r1det.refinement.exploration.Explorer.on_scored`.
 
     Returns:
         {"reach_s": [seconds per step], "visible": [objects with a box per step], "in_frame": [...],
@@ -37,8 +41,12 @@ def walk(sim, explorer, group: int, arrangement: str, max_s: float = 120.0) -> d
     t0 = float(sim.data.time)
     explorer.start(0.0)
     frames = 0
+    next_scored = 0.0
     while explorer.state not in ("finished", "failed") and frames < max_s * rate:
         now = float(sim.data.time) - t0
+        if scored_rate > 0 and now >= next_scored:
+            explorer.on_scored()
+            next_scored += 1.0 / scored_rate
         out = explorer.on_joints(sim.joints(), now)
         if out.head or out.torso:
             sim.set_joint_targets({**out.head, **out.torso})
@@ -84,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--groups", default="", help="comma-separated test groups (default: all)")
     p.add_argument("--sheet", metavar="PNG", help="write a contact sheet of the head view at each step")
     p.add_argument("--sheet-group", type=int, default=0, help="the group of the contact sheet (A and B rows)")
+    p.add_argument("--scored-rate", type=float, default=6.0,
+                   help="frames the detector scores a second, simulated (default 6; 0: none)")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     a = p.parse_args(argv)
 
@@ -94,9 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     names = [s.name for s in traj.steps]
     with Simulator() as sim:
         groups = [int(g) for g in a.groups.split(",")] if a.groups else list(range(len(sim.catalog.groups)))
-        rows = [walk(sim, Explorer(traj), g, arr) for g in groups for arr in "AB"]
+        rows = [walk(sim, Explorer(traj), g, arr, scored_rate=a.scored_rate) for g in groups for arr in "AB"]
     print(f"r1det bench exploration: {traj.source}, {len(names)} steps, tolerance "
-          f"{traj.tolerance * 57.29578:.2g} deg / {traj.tolerance_m:g} m, dwell {traj.dwell_s:g} s in all")
+          f"{traj.tolerance * 57.29578:.2g} deg / {traj.tolerance_m:g} m, dwell {traj.dwell_s:g} s in all, "
+          f"{traj.frames} scored frames a view at {a.scored_rate:g} frames/s")
     print("per step: objects with a ground-truth box in the head camera at mid-dwell / of them wholly inside "
           "the image; reach = simulated s from the previous pose")
     print(f"{'scene':<6} " + " ".join(f"{n[:11]:>11}" for n in names) + f" {'total s':>8}")

@@ -2,10 +2,12 @@
 
 In: ``/exploration/command:i`` (Bottle ``["pause", <cause>]`` / ``["resume"]``, from the annotation
 tracker's ``/AnnotationsPropagator/exploration:o``), ``/exploration/joints:i`` (Joints, connect
-``/r1sim/joints:o``). Out: ``/exploration/torso:o`` and ``/exploration/head:o`` (Joints targets of the
-torso / neck joints the trajectory names, re-sent every period while running or paused; connect
-``/r1sim/torso/cmd:i`` and ``/r1sim/head/cmd:i``), ``/exploration/events:o`` (Bottle ``["step", i, n, name]``
-on reaching step i of n, 1-based; ``["finished", n]``; ``["failed", "<why>"]``; read by the manager).
+``/r1sim/joints:o``), ``/exploration/scored:i`` (Detections, connect ``/detection/dets:o``: a view is held
+until the detector has scored the trajectory's ``frames`` frames there). Out: ``/exploration/torso:o``
+and ``/exploration/head:o`` (Joints targets of the torso / neck joints the trajectory names, re-sent every
+period while running or paused; connect ``/r1sim/torso/cmd:i`` and ``/r1sim/head/cmd:i``),
+``/exploration/events:o`` (Bottle ``["step", i, n, name]`` on reaching step i of n, 1-based;
+``["finished", n]``; ``["failed", "<why>"]``; read by the manager).
 
 RPC: ``start`` (from step 1), ``pause [cause]``, ``resume``, ``stop`` (idle, the joints stay where they
 are), ``status`` (state, step, progress, seconds). When idle, finished or failed it commands nothing, so
@@ -20,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from r1det.bus import Bottle, InPort, Joints, OutPort
+from r1det.bus import Bottle, Detections, InPort, Joints, OutPort
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
 from r1det.refinement.exploration import Explorer, ExplorerError, Output, load_trajectory, split_parts
@@ -34,6 +36,7 @@ class ExplorerModuleConfig(ModuleConfig):
     period: float = 0.05
     command: str = "/exploration/command:i"
     joints: str = "/exploration/joints:i"
+    scored: str = "/exploration/scored:i"
     torso: str = "/exploration/torso:o"
     head: str = "/exploration/head:o"
     events: str = "/exploration/events:o"
@@ -47,6 +50,7 @@ class ExplorerModule(Module):
     # the ports of ports(), opened as attributes by the runtime
     command_in: InPort[Bottle]
     joints_in: InPort[Joints]
+    scored_in: InPort[Detections]
     torso_out: OutPort
     head_out: OutPort
     events_out: OutPort
@@ -65,6 +69,9 @@ class ExplorerModule(Module):
                          doc="`pause <cause>` / `resume` (connect `/AnnotationsPropagator/exploration:o`)"),
                 PortSpec("joints_in", cfg.joints, "in", Joints,
                          doc="the robot's state (connect `/r1sim/joints:o`)"),
+                PortSpec("scored_in", cfg.scored, "in", Detections, handler=cls.on_scored,
+                         doc="each frame the detector scored: a view is held until `frames` of them came "
+                             "(connect `/detection/dets:o`)"),
                 PortSpec("torso_out", cfg.torso, "out", Joints,
                          doc="torso joint targets (m, rad), re-sent every period while running "
                              "(connect `/r1sim/torso/cmd:i`)"),
@@ -105,6 +112,9 @@ class ExplorerModule(Module):
             self.commands["ignored"] += 1  # e.g. a resume while not paused, or a pause while idle
             return
         self.commands[cmd] += 1
+
+    def on_scored(self, msg: Detections) -> None:
+        self.explorer.on_scored()
 
     def update(self) -> None:
         now = time.monotonic()

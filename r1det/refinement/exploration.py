@@ -4,7 +4,10 @@ A :class:`Trajectory` is a list of :class:`Step` poses of the torso and head (re
 ``sim/exploration.toml`` by :func:`load_trajectory`, or from any file in the same format). An
 :class:`Explorer` walks it: it commands a step's joint targets, waits until the measured joints are within
 the tolerance of them (``moving``), holds the pose for the step's ``dwell`` seconds (``holding``: the frames
-the detector scores there), then goes on to the next step; after the last one it is ``finished``. A step
+the detector scores there) and until the detector has scored the trajectory's ``frames`` frames there
+(:meth:`Explorer.on_scored`; at most ``max_dwell`` seconds), then goes on to the next step; after the
+last one it is ``finished``. Waiting for the frames makes each view give the same data however busy the
+machine is: a detector that scores fewer frames a second gets a longer look. A step
 not reached within ``timeout`` seconds makes it ``failed``, with a reason naming the step, the joint and
 its error. ``pause`` holds the pose where the joints are (the tracker pauses while a human annotates);
 ``resume`` continues the step (a moving step's timeout restarts, a holding step's remaining dwell goes on).
@@ -30,7 +33,7 @@ from r1det.robot import JOINT, JOINT_NAMES
 
 #: The explorer's states (``status()["state"]``).
 STATES = ("idle", "moving", "holding", "paused", "finished", "failed")
-_TOP_KEYS = {"tolerance_deg", "tolerance_m", "timeout", "steps"}
+_TOP_KEYS = {"tolerance_deg", "tolerance_m", "timeout", "frames", "max_dwell", "steps"}
 _STEP_KEYS = {"name", "dwell", "joints"}
 
 
@@ -67,6 +70,9 @@ class Trajectory:
         tolerance: a revolute joint has reached its target within this many radians.
         tolerance_m: a prismatic joint (``torso_heave``) has reached its target within this many metres.
         timeout: seconds to reach a step before the exploration fails.
+        frames: scored frames (:meth:`Explorer.on_scored`) a step's hold also waits for, once its dwell
+            is over; 0: the dwell alone.
+        max_dwell: seconds a hold lasts at most, however few frames were scored (e.g. no detector).
         source: where it was read from (for error messages and status).
     """
 
@@ -74,6 +80,8 @@ class Trajectory:
     tolerance: float = math.radians(1.5)
     tolerance_m: float = 0.005
     timeout: float = 8.0
+    frames: int = 0
+    max_dwell: float = 60.0
     source: str = ""
 
     @property
@@ -109,11 +117,18 @@ class Trajectory:
         tol_deg = _positive(data.get("tolerance_deg", 1.5), "tolerance_deg", fail)
         tol_m = _positive(data.get("tolerance_m", 0.005), "tolerance_m", fail)
         timeout = _positive(data.get("timeout", 8.0), "timeout", fail)
+        frames = data.get("frames", 0)
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
+            raise fail(f"frames must be a whole number >= 0, got {frames!r}")
+        max_dwell = _positive(data.get("max_dwell", 60.0), "max_dwell", fail)
         raw = data.get("steps")
         if not isinstance(raw, list) or not raw:
             raise fail("needs at least one [[steps]] table")
         steps = tuple(_step(i, s, fail) for i, s in enumerate(raw, 1))
-        return cls(steps, math.radians(tol_deg), tol_m, timeout, source)
+        too_long = [s.name for s in steps if s.dwell > max_dwell]
+        if too_long:
+            raise fail(f"step(s) {', '.join(too_long)}: dwell longer than max_dwell {max_dwell:g} s")
+        return cls(steps, math.radians(tol_deg), tol_m, timeout, frames, max_dwell, source)
 
 
 def _positive(value: Any, what: str, fail) -> float:
@@ -204,6 +219,8 @@ class Explorer:
         self.reach_s: list[float] = []       # seconds each reached step took to reach
         self.duration_s: float | None = None  # start to finished (or failed), pauses included
         self.incomplete = 0                  # joint readings that lacked a needed joint
+        self.scored: list[int] = []          # frames scored while holding each step reached so far
+        self.short = 0                       # holds ended by max_dwell before `frames` frames were scored
         self._resume_state = ""
         self._t_start = self._t_phase = self._t_pause = 0.0
         self._dwell_left = 0.0
@@ -220,6 +237,7 @@ class Explorer:
         if self.running:
             raise ExplorerError(f"already running ({self._where()}); stop first")
         self.index, self.targets, self.reach_s, self.duration_s = 0, {}, [], None
+        self.scored, self.short = [], 0
         self.reason = self.cause = ""
         self._t_start, self._paused_s = now, 0.0
         self._enter_step(now)
@@ -265,11 +283,27 @@ class Explorer:
             self.incomplete += 1
         return self.update(now)
 
+    def on_scored(self) -> None:
+        """The detector scored a frame: counted for the step being held (frames while moving or paused are not)."""
+        if self.state == "holding":
+            self.scored[-1] += 1
+
+    def _hold_done(self, now: float) -> bool:
+        held, traj = now - self._t_phase, self.trajectory
+        if held < traj.steps[self.index].dwell:
+            return False
+        if self.scored[-1] >= traj.frames:
+            return True
+        if held >= traj.max_dwell:
+            self.short += 1
+            return True
+        return False
+
     def update(self, now: float) -> Output:
         """Advance by the clock and the last joint reading; the targets to command and the new events."""
         if self.state == "moving":
             self._check_reached(now)
-        if self.state == "holding" and now - self._t_phase >= self.trajectory.steps[self.index].dwell:
+        if self.state == "holding" and self._hold_done(now):
             self.index += 1
             if self.index < len(self.trajectory.steps):
                 self._enter_step(now)
@@ -301,6 +335,7 @@ class Explorer:
             errors = {j: abs(self.measured[j] - v) for j, v in self.targets.items()}
             if all(e <= traj.tolerance_of(j) for j, e in errors.items()):
                 self.reach_s.append(now - self._t_phase)
+                self.scored.append(0)
                 self.state, self._t_phase = "holding", now
                 self._pending.append(["step", self.index + 1, len(traj.steps), step.name])
                 return
@@ -369,6 +404,9 @@ class Explorer:
             "targets_deg": deg(self.hold if self.state == "paused" else self.targets),
             "measured_deg": deg(self.measured),
             "incomplete_joints": self.incomplete,
+            "scored": list(self.scored),
+            "frames": self.trajectory.frames,
+            "short_holds": self.short,
             "trajectory": self.trajectory.source,
             "dwell_s": self.trajectory.dwell_s,
         }

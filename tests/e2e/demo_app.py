@@ -5,6 +5,8 @@ import dataclasses
 import io
 from collections.abc import Iterator
 
+import pytest
+
 from r1det.launcher import Launcher, load_manifest
 
 #: Seconds allowed to learn one object (the detector's and the manager's ``train_timeout``, and the tests'
@@ -14,6 +16,19 @@ from r1det.launcher import Launcher, load_manifest
 LEARN_BUDGET = 300.0
 #: Seconds allowed for a stream to start flowing (first detections, a drawn image), on a loaded machine.
 FLOW_BUDGET = 60.0
+#: Seconds the launcher may take to start the application's processes.
+START_BUDGET = 180.0
+
+
+def hang_guard(objects: int, waits: float) -> pytest.MarkDecorator:
+    """The pytest-timeout of an e2e test: its own budgets added up, ``objects`` objects learned (each within
+    ``LEARN_BUDGET`` + 30 s) plus ``waits`` seconds of its other bounded waits, and the start.
+
+    The suite's default timeout (300 s, pyproject.toml) guards unit tests; an e2e test whose every wait is
+    bounded may legitimately take longer than that on a busy machine (two suites on these 2 cores took the
+    three-object test past 300 s while each wait stayed within its budget), and a hang guard must not be
+    the shortest budget of the test it guards."""
+    return pytest.mark.timeout(objects * (LEARN_BUDGET + 30) + waits + START_BUDGET)
 
 
 def status(client) -> dict:
@@ -31,7 +46,7 @@ def launch_demo(bus, tmp_path, monkeypatch, **by_name) -> Iterator[Launcher]:
     """Start the demo manifest (data under ``tmp_path``) with overrides; yield the launcher; stop it."""
     monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("MUJOCO_GL", "egl")
-    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=io.StringIO(), start_timeout=180)
+    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=io.StringIO(), start_timeout=START_BUDGET)
     try:
         launcher.start()
         yield launcher

@@ -11,7 +11,7 @@ import pytest
 
 from r1det.boxes import centre
 from r1det.bus import Detections
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
 from tests.helpers import wait_until
 
 W, H = 640, 480
@@ -25,6 +25,7 @@ def app(bus, tmp_path, monkeypatch):
                            manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET})
 
 
+@hang_guard(objects=1, waits=30 + FLOW_BUDGET + 30 + 10)
 def test_teach_and_name_one_object_at_640x480(app, node):
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)

@@ -12,11 +12,15 @@ import pytest
 
 from r1det.bus import Bottle
 from r1det.eval.live import LiveScore
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
 from tests.helpers import wait_until
 
 TRAIN_FRAMES = 60
 GROUP = 0
+#: Seconds for the exploration (six views, each held until its frames are scored, at most 30 s each, and
+#: the pauses while the teacher answers) and the update; then for the second pass, in inference.
+EXPLORE_BUDGET = 600.0
+SECOND_PASS_BUDGET = 300.0
 
 
 @pytest.fixture
@@ -33,6 +37,7 @@ def spoken(port) -> list[str]:
     return out
 
 
+@hang_guard(objects=2, waits=FLOW_BUDGET + EXPLORE_BUDGET + SECOND_PASS_BUDGET + 10)
 def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teacher(app, node):
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)
@@ -62,7 +67,7 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     spoken(speak)
     assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
     said: list[str] = []
-    wait_until(lambda: (said.extend(spoken(speak)), status(manager)["state"] == "inference")[1], 600, 0.5,
+    wait_until(lambda: (said.extend(spoken(speak)), status(manager)["state"] == "inference")[1], EXPLORE_BUDGET, 0.5,
                what="the exploration and the update to end")
     said += spoken(speak)
     scored_before = before.stop()  # every object on the table: the two not taught score 0
@@ -88,7 +93,8 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     clients["gaze"].call("stop")
     after.start()
     assert clients["exploration"].call("start").startswith("ok")
-    wait_until(lambda: status(clients["exploration"])["state"] == "finished", 300, 0.5, what="the second pass")
+    wait_until(lambda: status(clients["exploration"])["state"] == "finished", SECOND_PASS_BUDGET, 0.5,
+               what="the second pass")
     scored_after = after.stop()
     assert scored_before.frames >= 20 and scored_after.frames >= 20, (scored_before, scored_after)
     assert scored_after.map > scored_before.map, (scored_before, scored_after)

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from r1det.bus import Detections, Image, names
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
 from tests.helpers import wait_until
 
 TRAIN_FRAMES = 150  # as in the paper and the demo
@@ -53,6 +53,8 @@ def named(replies: list[str], obj: str, objects: list[str]) -> bool:
     return count(obj) >= 1 and all(count(obj) > count(o) for o in objects if o != obj)
 
 
+# 3 objects; then: 3 flows, 4 namings (about 10 s each), garbage (10 s), the restart (180 s, then a reload)
+@hang_guard(objects=3, waits=3 * FLOW_BUDGET + 4 * 10 + 10 + 180 + LEARN_BUDGET)
 def test_teach_three_objects_name_them_forget_one_and_survive_a_detector_restart(app, node):
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)

@@ -65,6 +65,7 @@ def test_the_shipped_trajectory_loads_and_has_distinct_views_within_limits():
     assert t.source == "sim/exploration.toml" and len(t.steps) >= 3
     assert t.tolerance == pytest.approx(D(1.5)) and t.tolerance_m == 0.005 and t.timeout == 8.0
     assert 25 <= t.dwell_s <= 40  # about 200 scored frames at 5-8 frames/s, moves on top
+    assert t.frames * len(t.steps) >= 150 and t.max_dwell >= max(s.dwell for s in t.steps)
     assert set(t.steps[0].joints) == set(JOINT_NAMES)  # the first view does not depend on where the robot was
     poses, pose = [], {}
     for s in t.steps:
@@ -107,6 +108,10 @@ def test_units_defaults_and_a_file_path(tmp_path):
     ({"steps": [{"dwell": 1, "joints": {"neck_yaw": 0}}]}, "step 1: needs a name"),
     ({"steps": [{**S1, "speed": 2}]}, "step 1 'a': unknown key(s) speed"),
     ({"steps": ["centre"]}, "step 1: expected a table"),
+    ({"steps": [S1], "frames": -1}, "frames must be a whole number >= 0, got -1"),
+    ({"steps": [S1], "frames": 2.5}, "frames must be a whole number >= 0, got 2.5"),
+    ({"steps": [S1], "max_dwell": 0}, "max_dwell must be a positive number"),
+    ({"steps": [S1, S2], "max_dwell": 0.8}, "step(s) a: dwell longer than max_dwell 0.8 s"),
 ])
 def test_bad_trajectories_say_where_and_what(data, message):
     with pytest.raises(TrajectoryError) as e:
@@ -162,6 +167,53 @@ def test_progress_rises_from_zero_to_one():
         seen.append(ex.status(t)["progress"])
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
     assert any(0.2 < p < 0.5 for p in seen)  # half-way through step 1's dwell: a quarter done
+
+
+def scored_run(ex: Explorer, robot: FakeRobot, t: float, until: float, every: int, dt: float = 0.05):
+    """:func:`run` with a detector that scores one frame every ``every`` ticks (0: none)."""
+    events, k = [], 0
+    while t < until - 1e-9 and ex.state != "finished":
+        if every and k % every == 0:
+            ex.on_scored()
+        k += 1
+        t, ev = run(ex, robot, t, t + dt, dt)
+        events += ev
+    return t, events
+
+
+@pytest.mark.parametrize("every, frames, held_s", [
+    (1, 10, 1.0),    # 20 frames/s: 10 frames come within the 1 s dwell, which decides
+    (5, 10, 2.5),    # 4 frames/s: the 10 frames decide, 2.5 s
+    (0, 10, 3.0),    # no detector: max_dwell ends the hold
+])
+def test_a_view_is_held_until_its_frames_are_scored_at_most_max_dwell(every, frames, held_s):
+    ex, robot = Explorer(traj(S1, **TWO, frames=frames, max_dwell=3.0)), FakeRobot()
+    ex.start(0.0)
+    t, events = scored_run(ex, robot, 0.0, 20.0, every)
+    assert events == [["step", 1, 1, "a"], ["finished", 1]]
+    st = ex.status(t)
+    assert st["duration_s"] == pytest.approx(0.3 + held_s, abs=0.2)
+    assert st["short_holds"] == (1 if every == 0 else 0) and st["frames"] == frames
+    assert st["scored"] == [0] if every == 0 else st["scored"][0] >= frames
+
+
+def test_frames_scored_while_moving_or_paused_do_not_count():
+    ex, robot = Explorer(traj(S1, S2, **TWO, frames=5)), FakeRobot(speed=D(1))  # 1.5 s to reach step 1
+    ex.start(0.0)
+    for _ in range(50):
+        ex.on_scored()  # moving: not of this view
+    t, _ = run(ex, robot, 0.0, 2.0)
+    assert ex.state == "holding" and ex.status(t)["scored"] == [0]
+    ex.pause(t, "ask")
+    for _ in range(50):
+        ex.on_scored()
+    ex.resume(t)
+    t, _ = run(ex, robot, t, t + 2.0)  # the dwell is over, but no frame was scored while holding
+    assert ex.state == "holding" and ex.status(t)["scored"] == [0]
+    for _ in range(5):
+        ex.on_scored()
+    t, events = run(ex, robot, t, t + 0.1)
+    assert events == [] and ex.state == "moving" and ex.status(t)["scored"] == [5]  # on to step 2
 
 
 def test_pause_holds_the_measured_pose_and_resume_continues_the_move():
