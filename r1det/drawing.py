@@ -24,7 +24,9 @@ def draw_labelled_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[f
         x1, y1, x2, y2 = (int(round(float(v))) for v in box)
         cv2.rectangle(out, (x1, y1), (x2 - 1, y2 - 1), color, 1)
         (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-        ty = y1 - 2 if y1 - th - 4 >= 0 else min(y2 + th + 2, out.shape[0] - 2)
+        # above the box; a box at the image's top edge gets it inside its top (below the box it would
+        # read as the caption of whatever lies under it)
+        ty = y1 - 2 if y1 - th - 4 >= 0 else min(y1 + th + 3, out.shape[0] - 2)
         cv2.rectangle(out, (x1, ty - th - 2), (x1 + tw + 2, ty + 2), color, -1)
         cv2.putText(out, text, (x1 + 1, ty), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
     return out
