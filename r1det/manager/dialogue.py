@@ -105,7 +105,10 @@ class DialogueConfig:
         width, height: image size in pixels assumed for detections that do not carry their own
             (``Detections.size`` None: senders older than the field).
         centre_radius: "what is this" takes boxes within ``centre_radius * width`` px of the centre.
-        max_age: detections older than this (seconds, by their stamp) are not "seen now".
+        max_age: the detector's stream counts as stopped when its latest detections arrived more than
+            this many seconds ago ("I cannot see anything"). Arrival, not the frame's stamp: on a busy
+            machine a frame may take longer than this from the camera to its detections while the
+            stream still flows.
         answer_window: "what is this" is a vote over the detections of this many seconds before the
             latest (0: the latest frame alone); see :func:`r1det.manager.scene.name_at_centre`.
         poll_period: seconds between two detector ``status`` polls in the training states (and, while
@@ -157,7 +160,8 @@ class Dialogue:
         blobs: returns the recent closest-blob boxes (Detections of ``/blobExtractor/roi:o``, one box
             each), oldest first (default: none, so "what is this" is answered at the image centre).
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
-        clock: wall-clock seconds (compared with detection stamps; ``time.time``).
+        clock: wall-clock seconds (``time.time``).
+        received: the ``clock`` time the latest detections arrived (default: their stamp, the frame's time).
     """
 
     #: fires an event of the state machine; added to the model by ``transitions`` (see :func:`build_machine`)
@@ -167,11 +171,13 @@ class Dialogue:
                  config: DialogueConfig = DialogueConfig(), grammar: Grammar | None = None,
                  spec: MachineSpec | None = None, clock: Callable[[], float] = time.time,
                  recent: Callable[[], Sequence[Detections]] | None = None,
-                 blobs: Callable[[], Sequence[Detections]] = lambda: ()) -> None:
+                 blobs: Callable[[], Sequence[Detections]] = lambda: (),
+                 received: Callable[[], float | None] | None = None) -> None:
         self.services = services
         self.detections = detections
         self.recent = recent or (lambda: [d] if (d := self.detections()) is not None else [])
         self.blobs = blobs
+        self.received = received
         self.config = config
         self.grammar = grammar or Grammar.load()
         self.spec = spec or MachineSpec.load()
@@ -395,7 +401,8 @@ class Dialogue:
         if dets is None:
             return None
         self.known = list(dets.classes)
-        return dets if self.clock() - dets.stamp <= self.config.max_age else None
+        arrived = self.received() if self.received is not None else None
+        return dets if self.clock() - (dets.stamp if arrived is None else arrived) <= self.config.max_age else None
 
     # ------------------------------------------------------------ guards (named in fsm/manager.toml)
     def knows_label(self, label: str = "", **_) -> bool:

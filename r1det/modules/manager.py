@@ -16,6 +16,7 @@ Behaviour: :class:`r1det.manager.dialogue.Dialogue`; states and phrases: ``fsm/m
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -117,6 +118,7 @@ class ManagerModule(Module):
         dcfg = library_config(DialogueConfig, cfg)
         self.grammar = Grammar.load(cfg.grammar or None)
         self.latest: Detections | None = None
+        self.latest_at: float | None = None  # time.time() when self.latest arrived
         self.recent: deque[Detections] = deque(maxlen=64)  # detections of frames, for "what is this"
         self.blobs: deque[Detections] = deque(maxlen=64)  # the latest blob boxes, for "what is this"
         self.blobs_dropped = 0
@@ -124,7 +126,7 @@ class ManagerModule(Module):
         self.services = BusServices(self.node, cfg)
         self.dialogue = Dialogue(self.services, self.latest_detections, dcfg, self.grammar,
                                  MachineSpec.load(cfg.machine or None), recent=self.recent_detections,
-                                 blobs=lambda: list(self.blobs))
+                                 blobs=lambda: list(self.blobs), received=lambda: self.latest_at)
 
     def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
         self.dialogue.config = library_config(DialogueConfig, new)
@@ -133,7 +135,7 @@ class ManagerModule(Module):
     def latest_detections(self) -> Detections | None:
         msg = self.dets_in.read(timeout=0)
         if msg is not None:
-            self.latest = msg
+            self.latest, self.latest_at = msg, time.time()
             if msg.image_seq >= 0:  # not the message announcing a change of classes
                 self.recent.append(msg)
         return self.latest

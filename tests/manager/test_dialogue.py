@@ -130,6 +130,19 @@ def test_what_is_this(rig):
     assert not d.handle("what is this").ok
 
 
+def test_a_slow_stream_is_not_a_stopped_one():
+    """The module tells the dialogue when the latest detections arrived: a frame 5 s old that arrived now
+    (a busy machine's latency) is seen; one that arrived 5 s ago means the stream stopped."""
+    clock = Clock()
+    arrived = {"t": clock.t}
+    dets = Detections(stamp=clock.t - 5.0, boxes=np.asarray([[140, 100, 180, 140]], np.float32), scores=[0.8],
+                      labels=["mug"], classes=["mug"])
+    d = Dialogue(RecordingServices(), lambda: dets, DialogueConfig(), clock=clock, received=lambda: arrived["t"])
+    assert d.handle("what is this") == Reply(True, "It is the mug")
+    clock.t += 5.0  # nothing arrived since
+    assert d.handle("what is this").text == "I cannot see anything: no detections are coming"
+
+
 def test_where_is(rig):
     d = rig.d
     rig.see([[10, 50, 60, 90], [250, 50, 300, 90], [140, 50, 180, 90]], ["mug", "cup", "book"],
