@@ -77,7 +77,9 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     tea = clients["teacher"].ask("stats")
     det = status(detector)
     assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, sel
-    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, trk
+    # on failure, the whole loop's counts: the one failure seen on a slowed machine showed only the tracker's
+    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, (trk, sel, tea,
+                                                                          status(clients["exploration"]))
     assert tea["images_annotated"] == trk["sent_to_human"], (tea, trk)  # it answered exactly what reached a human
     controls = [m.values[0] for m in iter(lambda: control.read(timeout=0), None)]
     assert "pause" in controls and "resume" in controls and controls.index("pause") < controls.index("resume")
