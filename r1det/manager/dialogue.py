@@ -161,7 +161,7 @@ class Dialogue:
             each), oldest first (default: none, so "what is this" is answered at the image centre).
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
         clock: wall-clock seconds (``time.time``).
-        received: the ``clock`` time the latest detections arrived (default: their stamp, the frame's time).
+        received: the ``clock`` time the latest detections arrived, or None (then their stamp, the frame's time).
     """
 
     #: fires an event of the state machine; added to the model by ``transitions`` (see :func:`build_machine`)
@@ -172,7 +172,7 @@ class Dialogue:
                  spec: MachineSpec | None = None, clock: Callable[[], float] = time.time,
                  recent: Callable[[], Sequence[Detections]] | None = None,
                  blobs: Callable[[], Sequence[Detections]] = lambda: (),
-                 received: Callable[[], float | None] | None = None) -> None:
+                 received: Callable[[], float | None] = lambda: None) -> None:
         self.services = services
         self.detections = detections
         self.recent = recent or (lambda: [d] if (d := self.detections()) is not None else [])
@@ -401,7 +401,7 @@ class Dialogue:
         if dets is None:
             return None
         self.known = list(dets.classes)
-        arrived = self.received() if self.received is not None else None
+        arrived = self.received()
         return dets if self.clock() - (dets.stamp if arrived is None else arrived) <= self.config.max_age else None
 
     # ------------------------------------------------------------ guards (named in fsm/manager.toml)
