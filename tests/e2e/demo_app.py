@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 from collections.abc import Iterator
 
 import pytest
@@ -46,9 +45,11 @@ def launch_demo(bus, tmp_path, monkeypatch, **by_name) -> Iterator[Launcher]:
     """Start the demo manifest (data under ``tmp_path``) with overrides; yield the launcher; stop it."""
     monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("MUJOCO_GL", "egl")
-    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=io.StringIO(), start_timeout=START_BUDGET)
+    log = open(tmp_path / "modules.log", "w", buffering=1)  # every module's output, kept for a failed test
+    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=log, start_timeout=START_BUDGET)
     try:
         launcher.start()
         yield launcher
     finally:
         launcher.stop()  # also when a module failed to start: no process is left behind
+        log.close()

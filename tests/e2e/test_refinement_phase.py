@@ -6,6 +6,7 @@ updated model scores higher on the table's views than the model before (mAP over
 two taught in hand, and the two the teacher's answers add as new classes)."""
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -21,13 +22,23 @@ GROUP = 0
 #: the pauses while the teacher answers) and the update; then for the second pass, in inference.
 EXPLORE_BUDGET = 600.0
 SECOND_PASS_BUDGET = 300.0
+#: One selector threshold: an image is asked for below it and self-labelled above it. The exploration holds six
+#: views, and the frames of one view score alike, so each view is asked or self-labelled as a whole. With the
+#: defaults (ask below 0.3 or with a box below 0.1, self-label above 0.5) whether any view is asked depended on
+#: the model: measured on the table's views, the image scores ran from 0.25 to 0.85 and one run on a busy
+#: machine asked 2 of 201 frames (its lowest view's boxes scored 0.10-0.15), too few for the tracker to answer
+#: any. The views lay on both sides of 0.5 in every run (lowest views 0.25-0.35, highest 0.75-1.0): with this
+#: threshold 5 runs (2 with both cores busy) asked 57-120 of 171-189 frames and self-labelled 69-114, and the
+#: tracker answered 55-116 of the asks (asks in a row at one view), like a table with a domain shift.
+SPLIT = 0.5
 
 
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
     yield from launch_demo(bus, tmp_path, monkeypatch,
                            detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
-                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET})
+                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET},
+                           WSModule={"th_low": SPLIT, "th_high": SPLIT})
 
 
 def spoken(port) -> list[str]:
@@ -76,10 +87,11 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     trk = clients["AnnotationsPropagator"].ask("stats")
     tea = clients["teacher"].ask("stats")
     det = status(detector)
-    assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, sel
-    # on failure, the whole loop's counts: the one failure seen on a slowed machine showed only the tracker's
-    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, (trk, sel, tea,
-                                                                          status(clients["exploration"]))
+    # on failure, the whole loop's counts in full (a string message is not shortened by pytest)
+    loop = json.dumps({"selector": sel, "tracker": trk, "teacher": tea, "explorer": status(clients["exploration"]),
+                       "detector": det}, indent=1, default=str)
+    assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, loop
+    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, loop
     assert tea["images_annotated"] == trk["sent_to_human"], (tea, trk)  # it answered exactly what reached a human
     controls = [m.values[0] for m in iter(lambda: control.read(timeout=0), None)]
     assert "pause" in controls and "resume" in controls and controls.index("pause") < controls.index("resume")
