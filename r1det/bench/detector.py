@@ -1,5 +1,7 @@
 """``r1det bench detector``: the on-line detector on the 21 test objects, against a fine-tuned Faster R-CNN.
 
+Why 420 lines: one benchmark's steps (render, learn, score, time, compare), each a function, run in one order.
+
 One run on this machine measures (DESIGN.md §8, issue 4):
 
 1. Supervised phase: the 21 test objects (``Catalog.test``), 150 hand-held frames each, rendered over

@@ -1,5 +1,8 @@
 """Typed messages and their msgpack codecs.
 
+Why one file of 580 lines: the wire format is read in one place, every message type beside the one codec
+that validates it.
+
 Every message is a msgpack map with a type tag ``_t`` and the envelope ``seq`` (int, set by the
 sending port unless the sender chose one, e.g. to match a frame's RGB, depth and ground truth) and
 ``stamp`` (seconds since the epoch, or simulation time). Arrays travel as raw bytes plus shape, with

@@ -1,5 +1,8 @@
 """The manager's behaviour: a sentence in, the other modules commanded, what the robot says out.
 
+Why one file of 600 lines: ``transitions`` binds every guard and action of ``fsm/manager.toml`` by name on one
+model object, and the sentences, the peers' replies and the refinement bookkeeping share that state.
+
 :class:`Dialogue` is the model of the state machine (``fsm/manager.toml``): its methods are the guards
 and actions the file names. It reaches the other modules (its peers, the table :data:`PEERS`) only
 through an injected :class:`Services` object (in the module: one RPC client per peer) and reads

@@ -1,5 +1,7 @@
 """The explorer's table-view trajectory, without the bus: the paper's "exploration module".
 
+Why over 400 lines: the trajectory's file format, its validation and the walker that reads it change together.
+
 A :class:`Trajectory` is a list of :class:`Step` poses of the torso and head (read from
 ``sim/exploration.toml`` by :func:`load_trajectory`, or from any file in the same format). An
 :class:`Explorer` walks it: it commands a step's joint targets, waits until the measured joints are within
