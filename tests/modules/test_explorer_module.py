@@ -1,6 +1,8 @@
 """The explorer as a real process driving the real simulator: steps reached in order then ``finished`` on
 ``/exploration/events:o``, the joints at the last step's targets; a ``pause`` on the command port holds
-the pose mid-move (the joints stop changing) and ``resume`` finishes the walk; bad commands are counted."""
+the pose mid-move (the joints stop changing) and ``resume`` finishes the walk; bad commands are counted; a
+view is held until the frames scored there (``/exploration/scored:i``) reach the trajectory's ``frames``, or
+for ``max_dwell`` seconds when none come."""
 from __future__ import annotations
 
 import math
@@ -8,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from r1det.bus import Bottle, Joints, connect
+from r1det.bus import Bottle, Detections, Joints, connect
 from tests.helpers import wait_until
 
 TRAJECTORY = """
@@ -36,6 +38,27 @@ torso_heave = 0.1
 neck_yaw = 10.0
 torso_yaw = 0.0
 neck_pitch = 40.0
+"""
+#: two views, each held until 4 frames are scored there, at most 8 s: the test scores the first view's frames
+#: and none of the second's
+SCORED = """
+tolerance_deg = 1.5
+tolerance_m = 0.005
+timeout = 8.0
+frames = 4
+max_dwell = 8.0
+[[steps]]
+name = "centre"
+dwell = 0.2
+[steps.joints]
+neck_pitch = 30.0
+neck_yaw = 0.0
+torso_yaw = 0.0
+[[steps]]
+name = "left"
+dwell = 0.2
+[steps.joints]
+neck_yaw = 20.0
 """
 UP = {"torso_heave": 0.1, "neck_yaw": math.radians(10), "torso_yaw": 0.0, "neck_pitch": math.radians(40)}
 SWING = {"neck_yaw": math.radians(70), "torso_yaw": math.radians(-50)}
@@ -137,3 +160,33 @@ def test_bad_commands_are_counted_and_stop_holds(rig):
     assert explorer.call('set trajectory ""') == 'ok trajectory = ""'
     assert explorer.ask("status")["trajectory"] == "sim/exploration.toml"
     assert np.isfinite(list(pose(joints).values())).all()
+
+
+def test_a_view_is_held_until_the_detector_scored_its_frames(rig, node, tmp_path):
+    explorer, events, joints, command, sim = rig
+    path = tmp_path / "scored.toml"
+    path.write_text(SCORED)
+    assert explorer.call(f"set trajectory {path}").startswith("ok")
+    scored = node.out_port("/t/scored:o", Detections)
+    assert connect(node, "/t/scored:o", "/exploration/scored:i")["ok"]
+    wait_until(scored.has_readers, what="the explorer listens to the test's scored port")
+    assert explorer.call("start").startswith("ok exploring: 2 steps")
+    assert next_event(events) == ["step", 1, 2, "centre"]
+    wait_until(lambda: explorer.ask("status")["state"] == "holding", 10, what="the first view held")
+    # past the dwell with no frame scored: still held, and the joints are still (nothing was commanded anew)
+    wait_until(lambda: explorer.ask("status")["phase_s"] > 1.0, 10, what="a second of holding")
+    status = explorer.ask("status")
+    assert (status["state"], status["step"], status["scored"]) == ("holding", 1, [0]), status
+    # the port keeps the latest message only: each frame is sent once the previous one was counted
+    for k in range(1, 5):
+        scored.write(Detections(image_seq=k, width=320, height=240))
+        wait_until(lambda k=k: explorer.ask("status")["scored"][0] == k or explorer.ask("status")["step"] == 2,
+                   10, what=f"scored frame {k} counted")
+    assert next_event(events) == ["step", 2, 2, "left"]
+    status = explorer.ask("status")
+    assert status["scored"][0] == 4 and status["short_holds"] == 0, status
+    # the second view gets no frame: it is held max_dwell seconds, then the walk ends, one short hold counted
+    assert next_event(events) == ["finished", 2]
+    status = explorer.ask("status")
+    assert status["state"] == "finished" and status["scored"] == [4, 0] and status["short_holds"] == 1, status
+    assert len(status["reach_s"]) == 2 and status["duration_s"] >= 8.0, status  # the second hold lasted max_dwell
