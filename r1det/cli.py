@@ -94,13 +94,27 @@ def _node(args: argparse.Namespace, who: str):
 
 # ---------------------------------------------------------------- sub-commands
 def cmd_server(args: argparse.Namespace) -> int:
-    from r1det.bus.router import run_router
+    from r1det.bus.config import DEFAULT_ENDPOINT
+    from r1det.bus.router import router_config, run_router
 
     cfg = bus_config_from(args)
-    listen = tuple(args.listen.split(",")) if args.listen else cfg.connect
-    cfg = cfg.replace(listen=listen)
-    print(f"r1det server: router listening on {', '.join(cfg.listen)} (namespace-agnostic); Ctrl-C stops",
-          flush=True)
+    # Without --listen a router listens where the configuration's clients connect (by default the local
+    # endpoint). It federates with every other router it is told to connect to: all --connect endpoints, and
+    # those of the file or environment except the default loopback one (where its own clients would connect).
+    if args.connect:
+        cfg = cfg.replace(listen=cfg.listen or (DEFAULT_ENDPOINT,))
+    else:
+        cfg = cfg.replace(listen=cfg.listen or cfg.connect,
+                          connect=tuple(e for e in cfg.connect if e != DEFAULT_ENDPOINT))
+    try:
+        cfg = router_config(cfg)
+    except ValueError as e:
+        print(f"r1det server: {e}", file=sys.stderr)
+        return 2
+    joined = f"; connected to {', '.join(cfg.connect)}" if cfg.connect else ""
+    auth = "; sessions need a user of " + cfg.users_file if cfg.users_file else ""
+    print(f"r1det server: router listening on {', '.join(cfg.listen)}{joined}{auth} (namespace-agnostic); "
+          "Ctrl-C stops", flush=True)
     run_router(cfg)
     return 0
 
@@ -222,7 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND")
 
-    s = sub.add_parser("server", parents=[bus], help="run the bus router (like `yarp server`)")
+    s = sub.add_parser("server", parents=[bus],
+                       help="run the bus router (like `yarp server`); --connect routers to federate with")
     s.set_defaults(func=cmd_server)
 
     s = sub.add_parser("name", parents=[bus], help="`r1det name list`: live ports")

@@ -7,7 +7,8 @@ unreliable in containers and on robot networks. Everything is configurable, from
 1. the defaults below;
 2. a TOML file: ``$R1DET_BUS_CONFIG`` or ``~/.config/r1det/bus.toml`` (table ``[bus]`` or top level);
 3. environment variables ``R1DET_CONNECT`` (comma-separated endpoints), ``R1DET_LISTEN``,
-   ``R1DET_MODE`` (client | peer | router), ``R1DET_NAMESPACE``, ``R1DET_USER``, ``R1DET_PASSWORD``;
+   ``R1DET_MODE`` (client | peer | router), ``R1DET_NAMESPACE``, ``R1DET_USER``, ``R1DET_PASSWORD``,
+   ``R1DET_USERS_FILE``;
 4. explicit overrides given by the caller (command-line flags ``--connect``/``--namespace``...).
 
 Example file for a robot network with TLS and a password::
@@ -18,6 +19,15 @@ Example file for a robot network with TLS and a password::
     user = "annotator"
     password = "secret"
     tls_root_ca = "/etc/r1det/ca.pem"
+
+and for the robot's router (``r1det server --bus-config router.toml``), which admits only the sessions
+whose user and password are lines ``user:password`` of its users file::
+
+    [bus]
+    listen = ["tls/0.0.0.0:7447"]
+    users_file = "/etc/r1det/users.txt"
+    tls_cert = "/etc/r1det/r1-head.pem"
+    tls_key = "/etc/r1det/r1-head.key"
 """
 from __future__ import annotations
 
@@ -48,7 +58,12 @@ class BusConfig:
         listen: endpoints to listen on (routers, or peers that accept connections).
         mode: Zenoh session mode: ``client`` (default), ``peer`` or ``router``.
         namespace: first key chunk after ``r1det/``: two robots on one network use two namespaces.
-        user, password: Zenoh user/password authentication (both or neither).
+        user, password: Zenoh user/password authentication (both or neither): the credentials this
+            session gives the router it connects to.
+        users_file: a router's credentials file, one ``user:password`` line per admitted user: with it,
+            a session that does not give one of them is refused. A router that connects to a protected
+            router gives its own ``user``/``password`` there, and needs a users file too (Zenoh applies
+            user/password to every link of a session, so without one it would refuse every client).
         tls_root_ca: path of the CA certificate that authenticates ``tls/`` endpoints.
         tls_cert, tls_key: this side's certificate and key (a TLS listener needs them).
         multicast: enable multicast scouting (off by default).
@@ -61,6 +76,7 @@ class BusConfig:
     namespace: str = "default"
     user: str | None = None
     password: str | None = None
+    users_file: str | None = None
     tls_root_ca: str | None = None
     tls_cert: str | None = None
     tls_key: str | None = None
@@ -97,11 +113,13 @@ class BusConfig:
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
-        if self.user is not None:
-            conf.insert_json5(
-                "transport/auth/usrpwd",
-                json.dumps({"user": self.user, "password": self.password}),
-            )
+        usrpwd: dict[str, str] = {}
+        if self.user is not None and self.password is not None:
+            usrpwd.update(user=self.user, password=self.password)
+        if self.users_file:
+            usrpwd["dictionary_file"] = self.users_file
+        if usrpwd:
+            conf.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
         tls: dict[str, Any] = {}
         if self.tls_root_ca:
             tls["root_ca_certificate"] = self.tls_root_ca
@@ -157,6 +175,7 @@ def load_bus_config(
         "R1DET_NAMESPACE": "namespace",
         "R1DET_USER": "user",
         "R1DET_PASSWORD": "password",
+        "R1DET_USERS_FILE": "users_file",
     }
     cfg = cfg.replace(**{field_: env[var] for var, field_ in env_map.items() if env.get(var)})
     return cfg.replace(**overrides)

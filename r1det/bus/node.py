@@ -47,8 +47,11 @@ class Node:
             self.session = zenoh.open(self.config.to_zenoh())
         except zenoh.ZError as e:
             where = ", ".join(self.config.connect) or "(no endpoint)"
+            reason = str(e).split(" at /")[0].strip()  # Zenoh appends the Rust source location
             raise BusError(
-                f"cannot join the bus at {where}: {e}. Is the router running (`r1det server`)?"
+                f"cannot join the bus at {where}: {reason} Is the router running (`r1det server`)? Or did it refuse "
+                "this session's user/password (a router with a users file admits only its users, one without "
+                "admits only sessions without)?"
             ) from None
         self._closables: list[Any] = []
         self._lock = threading.Lock()

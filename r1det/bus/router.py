@@ -13,11 +13,25 @@ import zenoh
 from r1det.bus.config import BusConfig
 
 
+def router_config(config: BusConfig) -> BusConfig:
+    """``config`` as a router's: mode router, connected to the other routers of ``config.connect`` (federation:
+    sessions and subscriptions are routed across them) except its own listen endpoints (a router told to connect
+    where it listens would retry a connection to itself every second).
+
+    Raises:
+        ValueError: user/password without a users file: Zenoh would then refuse every session connecting to
+            this router, since a router checks incoming sessions against its users file.
+    """
+    if config.user is not None and not config.users_file:
+        raise ValueError("a router with a user and password (to join a protected router) also needs users_file, "
+                         "the credentials of the sessions it admits; without it every session would be refused")
+    own = set(config.listen)
+    return config.replace(mode="router", connect=tuple(e for e in config.connect if e not in own))
+
+
 def run_router(config: BusConfig, ready: threading.Event | None = None, stop: threading.Event | None = None) -> None:
-    """Serve as the bus router until SIGINT/SIGTERM (or ``stop`` is set)."""
-    if config.mode != "router":
-        config = config.replace(mode="router")
-    config = config.replace(connect=())
+    """Serve as the bus router until SIGINT/SIGTERM (or ``stop`` is set); see :func:`router_config`."""
+    config = router_config(config)
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):

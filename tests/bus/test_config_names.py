@@ -5,6 +5,7 @@ import pytest
 
 from r1det.bus import names
 from r1det.bus.config import BusConfig, load_bus_config
+from r1det.bus.router import router_config
 from r1det.config import build_config, load_section, parse_overrides
 
 
@@ -27,6 +28,18 @@ def test_file_then_environment_then_overrides(tmp_path):
                                "R1DET_NAMESPACE": "r1b"})
     assert cfg.connect == ("tcp/10.0.0.3:7447", "tcp/10.0.0.4:7447") and cfg.namespace == "r1b"
     assert load_bus_config(env=env, namespace="cli").namespace == "cli"
+
+
+def test_a_routers_users_file_and_federation_endpoints(tmp_path):
+    cfg = load_bus_config(env={"HOME": str(tmp_path), "R1DET_USERS_FILE": "/etc/r1det/users.txt"})
+    assert cfg.users_file == "/etc/r1det/users.txt"
+    assert cfg.to_zenoh().get_json("transport/auth/usrpwd/dictionary_file") == '"/etc/r1det/users.txt"'
+    own, other = "tcp/127.0.0.1:7447", "tcp/10.0.0.2:7447"
+    routed = router_config(BusConfig(listen=(own,), connect=(own, other)))
+    assert routed.mode == "router" and routed.connect == (other,)  # never a connection to itself
+    with pytest.raises(ValueError, match="also needs users_file"):
+        router_config(BusConfig(listen=(own,), connect=(other,), user="laptop", password="pw"))
+    assert router_config(BusConfig(connect=(other,), user="laptop", password="pw", users_file="u.txt")).user == "laptop"
 
 
 def test_bad_settings_are_clear_errors(tmp_path):
