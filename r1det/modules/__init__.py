@@ -15,6 +15,7 @@ MODULES: dict[str, str] = {
     "tracker": "r1det.modules.tracker:TrackerModule",
     "selector": "r1det.modules.selector:SelectorModule",
     "teacher": "r1det.modules.teacher:TeacherModule",
+    "annotator": "r1det.modules.annotator:AnnotatorModule",
 }
 
 
