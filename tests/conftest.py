@@ -12,6 +12,11 @@ from r1det.bus import BusConfig, Node
 from tests.helpers import Processes, connectable, free_port, wait_until
 
 
+def pytest_addoption(parser):
+    parser.addoption("--screenshots", default="", metavar="DIR",
+                     help="the annotation page's tests also save the PNGs of docs/annotator.md in DIR (docs/img)")
+
+
 @pytest.fixture
 def router(tmp_path):
     """A real `r1det server` on a free port; yields its endpoint."""

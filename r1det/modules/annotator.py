@@ -66,7 +66,8 @@ class AnnotatorModule(Module):
     speak_in: InPort[Bottle]
     reply_out: OutPort
     cmd_out: OutPort
-    COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served (JSON)"}
+    COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served (JSON)",
+                "withdraw <request_id>|all": "take open requests off the pages (the robot no longer needs them)"}
     SETTINGS = ("timeout",)
 
     @classmethod
@@ -158,7 +159,16 @@ class AnnotatorModule(Module):
 
     # ---------------------------------------------------------------- rpc
     def respond(self, words: list[Any]) -> str | None:
-        if str(words[0]) != "stats":
+        cmd = str(words[0])
+        if cmd == "withdraw":
+            if len(words) != 2:
+                return "fail usage: withdraw <request_id>|all"
+            which = str(words[1])
+            gone = self.queue.withdraw(None if which == "all" else which)
+            for rid in gone:
+                self.server.withdraw(rid, "withdrawn by the robot")
+            return "ok withdrew " + json.dumps(gone)
+        if cmd != "stats":
             return None
         if len(words) != 1:
             return "fail usage: stats (no arguments)"

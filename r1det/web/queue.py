@@ -6,7 +6,8 @@ arrival order, until one of three things ends each of them:
 * **answered**: the first valid answer wins (:meth:`AnnotationQueue.answer` returns the
   :class:`~r1det.bus.Annotation` to publish); a later answer to it is refused (409, ``already answered``);
 * **timed out**: nobody answered within ``timeout`` seconds (:meth:`AnnotationQueue.expire`);
-* **dropped**: more than ``max_pending`` requests wait (the oldest goes).
+* **dropped**: more than ``max_pending`` requests wait (the oldest goes);
+* **withdrawn**: the robot does not need it any more (:meth:`AnnotationQueue.withdraw`).
 
 An answer is a JSON object ``{"request_id": str, "annotator": name, "boxes": [[x1, y1, x2, y2], ...],
 "labels": [str, ...]}`` with boxes in pixels of the request's image. It is refused with a
@@ -129,6 +130,15 @@ class AnnotationQueue:
             self.counts["timed_out"] += 1
         return gone
 
+    def withdraw(self, request_id: str | None = None) -> list[str]:
+        """End one open request (``request_id``) or all of them (None), as the tracker withdraws its ask;
+        returns the ids ended."""
+        gone = list(self.pending) if request_id is None else [request_id] if request_id in self.pending else []
+        for rid in gone:
+            self._end(rid, "withdrawn by the robot")
+            self.counts["withdrawn"] += 1
+        return gone
+
     def _end(self, rid: str, why: str) -> None:
         del self.pending[rid]
         self.ended[rid] = why
@@ -194,8 +204,8 @@ class AnnotationQueue:
         return list(self.pending.values())
 
     def stats(self) -> dict[str, Any]:
-        """Counts (requests, answered, boxes, timed_out, dropped), open requests, refusals by reason."""
-        counts = {k: self.counts[k] for k in ("requests", "answered", "boxes", "timed_out", "dropped")}
+        """Counts (requests, answered, boxes, timed_out, dropped, withdrawn), open requests, refusals by reason."""
+        counts = {k: self.counts[k] for k in ("requests", "answered", "boxes", "timed_out", "dropped", "withdrawn")}
         return {**counts, "open": len(self.pending), "refused": dict(self.refused)}
 
 

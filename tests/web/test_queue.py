@@ -34,8 +34,8 @@ def test_the_first_answer_wins_and_carries_exactly_the_boxes_given():
     with pytest.raises(ReplyError) as e:
         q.answer(answer(name="bob"))
     assert e.value.status == 409 and "answered by human:alice" in str(e.value)
-    assert q.stats() == {"requests": 1, "answered": 1, "boxes": 2, "timed_out": 0, "dropped": 0, "open": 0,
-                         "refused": {"ended": 1}}
+    assert q.stats() == {"requests": 1, "answered": 1, "boxes": 2, "timed_out": 0, "dropped": 0, "withdrawn": 0,
+                         "open": 0, "refused": {"ended": 1}}
 
 
 def test_nothing_here_is_an_empty_annotation():
@@ -61,6 +61,17 @@ def test_requests_time_out_and_a_full_queue_drops_the_oldest():
         q.answer(answer("b"))
     assert e.value.status == 409 and "timed out" in str(e.value)
     assert q.stats()["timed_out"] == 1 and q.stats()["dropped"] == 1
+
+
+def test_the_robot_withdraws_one_request_or_all():
+    q = AnnotationQueue()
+    for rid in ("a", "b", "c"):
+        q.ask(request(rid))
+    assert q.withdraw("b") == ["b"] and q.withdraw("b") == [] and q.withdraw() == ["a", "c"]
+    with pytest.raises(ReplyError) as e:
+        q.answer(answer("a"))
+    assert e.value.status == 409 and "withdrawn by the robot" in str(e.value)
+    assert q.stats()["withdrawn"] == 3 and q.stats()["open"] == 0
 
 
 def test_bad_and_repeated_requests_are_refused():

@@ -74,7 +74,7 @@ function setClasses(classes) {
     const b = document.createElement("button");
     b.textContent = c;
     b.dataset.label = c;
-    b.addEventListener("click", () => { $("label").value = c; applyLabel(); });
+    onTap(b, () => { $("label").value = c; applyLabel(); });
     return b;
   }));
 }
@@ -83,7 +83,7 @@ function setClasses(classes) {
 function refresh() {
   $("queue-count").textContent = String(state.requests.length);
   if (!state.current && state.requests.length) load(state.requests[0]);
-  if (!state.requests.length) { state.current = null; $("editor").hidden = true; $("empty").hidden = false; }
+  if (!state.requests.length) { state.current = null; $("editor").toggleAttribute("hidden", true); $("empty").hidden = false; }
   $("requests").replaceChildren(...state.requests.map((r) => {
     const li = document.createElement("li");
     li.textContent = `${r.id} (${r.labels.length} boxes) ${r.reason}`;
@@ -112,7 +112,7 @@ function load(req) {
   img.setAttribute("height", String(req.height));
   img.setAttribute("href", req.image);
   svg.dataset.request = req.id;
-  svg.hidden = false;
+  svg.toggleAttribute("hidden", false);  // an SVG element has no .hidden property
   $("empty").hidden = true;
   $("request-info").textContent = `${req.id}: ${req.width}x${req.height}, ${req.reason || "asked"}`;
   render();
@@ -121,35 +121,49 @@ function load(req) {
 // ---------------------------------------------------------------- drawing the boxes
 function el(name, attrs) {
   const e = document.createElementNS(SVGNS, name);
-  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, String(v));
+  setAttrs(e, attrs);
   return e;
 }
 
+// The SVG nodes are updated in place, never replaced while a pointer is down on them: the target of a
+// touch must stay in the document (Chromium's renderer crashes when a touched node is removed mid-gesture).
 function render() {
-  const groups = state.boxes.map((b, i) => {
-    const g = el("g", { class: i === state.selected ? "box selected" : "box", "data-index": i,
-                        "data-label": state.labels[i] });
-    g.append(el("rect", { x: b[0], y: b[1], width: b[2] - b[0], height: b[3] - b[1] }));
-    const t = el("text", { x: b[0] + 3 / state.scale, y: b[1] + 16 / state.scale, "font-size": 15 / state.scale });
-    t.textContent = state.labels[i];
-    g.append(t);
-    return g;
+  const group = $("boxes");
+  while (group.children.length > state.boxes.length) group.lastChild.remove();
+  while (group.children.length < state.boxes.length) {
+    const g = el("g", {});
+    g.append(el("rect", {}), el("text", {}));
+    group.append(g);
+  }
+  state.boxes.forEach((b, i) => {
+    const g = group.children[i];
+    setAttrs(g, { class: i === state.selected ? "box selected" : "box", "data-index": i, "data-label": state.labels[i] });
+    setAttrs(g.children[0], { x: b[0], y: b[1], width: b[2] - b[0], height: b[3] - b[1] });
+    setAttrs(g.children[1], { x: b[0] + 3 / state.scale, y: b[1] + 16 / state.scale, "font-size": 15 / state.scale });
+    g.children[1].textContent = state.labels[i];
   });
-  $("boxes").replaceChildren(...groups);
-  const handles = [];
+  const handles = $("handles");
+  if (!handles.children.length) {
+    for (const h of HANDLES) handles.append(el("rect", { class: "handle", "data-handle": h }));
+  }
+  handles.toggleAttribute("hidden", state.selected < 0);
   if (state.selected >= 0) {
     const [x1, y1, x2, y2] = state.boxes[state.selected];
     const coarse = matchMedia("(pointer: coarse)").matches;
     const s = (coarse ? 24 : 12) / state.scale;
     const xs = { w: x1, e: x2, "": (x1 + x2) / 2 }, ys = { n: y1, s: y2, "": (y1 + y2) / 2 };
-    for (const h of HANDLES) {
+    for (const r of handles.children) {
+      const h = r.dataset.handle;
       const x = xs[h.replace(/[ns]/, "")], y = ys[h.replace(/[ew]/, "")];
-      handles.push(el("rect", { class: "handle", "data-handle": h, x: x - s / 2, y: y - s / 2, width: s, height: s }));
+      setAttrs(r, { x: x - s / 2, y: y - s / 2, width: s, height: s });
     }
   }
-  $("handles").replaceChildren(...handles);
   $("delete").disabled = state.selected < 0;
   if (state.selected >= 0) $("label").value = state.labels[state.selected];
+}
+
+function setAttrs(e, attrs) {
+  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, String(v));
 }
 
 function select(i) { state.selected = i; render(); }
@@ -205,7 +219,7 @@ function onPointerMove(e) {
     const r = $("rubber");
     const [x1, y1, x2, y2] = ordered(d.start, d.end);
     for (const [k, v] of Object.entries({ x: x1, y: y1, width: x2 - x1, height: y2 - y1 })) r.setAttribute(k, String(v));
-    r.hidden = false;
+    r.toggleAttribute("hidden", false);
     return;
   }
   const dx = Math.round(p.x - d.start.x), dy = Math.round(p.y - d.start.y);
@@ -228,7 +242,7 @@ function onPointerUp(e) {
   if (!d || e.pointerId !== d.pointer) return;
   state.drag = null;
   if (d.mode === "draw") {
-    $("rubber").hidden = true;
+    $("rubber").toggleAttribute("hidden", true);
     const [x1, y1, x2, y2] = ordered(d.start, d.end);
     setAdding(false);
     if (e.type === "pointerup" && x2 - x1 >= 2 && y2 - y1 >= 2) {
@@ -352,6 +366,21 @@ function show(view) {
 }
 
 // ---------------------------------------------------------------- wiring
+// A button acts when a pointer that went down on it comes up on it. Not on "click": a browser makes a
+// click of a touch only when it judges the touch a tap (short, not a long press), so a slow finger, or a
+// busy tablet, would lose it. Keyboard activation (Enter, Space) still comes as a click with detail 0.
+function onTap(button, action) {
+  let down = null;
+  button.addEventListener("pointerdown", (e) => { down = e.pointerId; });
+  button.addEventListener("pointercancel", () => { down = null; });
+  button.addEventListener("pointerup", (e) => {
+    const on = button.contains(document.elementFromPoint(e.clientX, e.clientY));
+    if (down === e.pointerId && on && !button.disabled) action(e);
+    down = null;
+  });
+  button.addEventListener("click", (e) => { if (e.detail === 0 && !button.disabled) action(e); });
+}
+
 function main() {
   const params = new URLSearchParams(location.search);
   $("name").value = params.get("name") || localStorage.getItem("r1det-annotator-name") || "web";
@@ -361,14 +390,14 @@ function main() {
   svg.addEventListener("pointermove", onPointerMove);
   svg.addEventListener("pointerup", onPointerUp);
   svg.addEventListener("pointercancel", onPointerUp);
-  $("add").addEventListener("click", () => setAdding(!state.adding));
-  $("delete").addEventListener("click", deleteSelected);
+  onTap($("add"), () => setAdding(!state.adding));
+  onTap($("delete"), deleteSelected);
   $("label").addEventListener("change", applyLabel);
-  $("submit").addEventListener("click", () => send(state.boxes, state.labels));
-  $("nothing").addEventListener("click", () => send([], []));
-  $("skip").addEventListener("click", skip);
-  $("notice").addEventListener("click", () => { $("notice").hidden = true; });
-  for (const tab of document.querySelectorAll(".tab")) tab.addEventListener("click", () => show(tab.dataset.view));
+  onTap($("submit"), () => send(state.boxes, state.labels));
+  onTap($("nothing"), () => send([], []));
+  onTap($("skip"), skip);
+  onTap($("notice"), () => { $("notice").hidden = true; });
+  for (const tab of document.querySelectorAll(".tab")) onTap(tab, () => show(tab.dataset.view));
   document.addEventListener("keydown", (e) => {
     if (e.target instanceof HTMLInputElement) return;
     if (e.key === "Delete" || e.key === "Backspace") deleteSelected();
