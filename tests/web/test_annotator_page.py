@@ -29,8 +29,10 @@ from r1det.bus import (
     OutPort,
     RpcClient,
     connect,
+    encode,
+    names,
 )
-from tests.helpers import Processes, connectable, free_port, wait_until
+from tests.helpers import Processes, connectable, free_port, reframe, wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(),
@@ -103,6 +105,8 @@ def app(tmp_path_factory):
             wait_until(lambda: app.rpc.ask("status")["ports"]["/annotator/dets:i"]["received"] == 1,
                        what="the class list received")
             yield app
+            assert app.rpc.call("quit") == "ok bye"               # the web server stops with the module
+            assert proc.wait(timeout=5) == 0
     finally:
         procs.stop_all()
 
@@ -350,4 +354,30 @@ def test_the_live_viewer_shows_the_latest_frame_with_its_detections_and_speech(a
     assert pixel[2] > 200 and pixel[0] < 100                           # the box's blue edge, drawn on the page
     if screenshots:
         page.screenshot(path=str(screenshots / "annotator-viewer.png"))
+    page.context.close()
+
+
+def test_garbage_and_bad_requests_on_the_bus_are_dropped_and_counted(app, browser):
+    import zenoh
+
+    page = open_page(browser, app)
+    before = app.rpc.ask("status")
+    key = names.data_key(app.node.namespace, "/t/ask:o")                 # the key /annotator/ask:i listens to
+    first = app.request("g-0", [[1, 2, 3, 4]], ["mug"])                 # queued and shown
+    for payload in (b"garbage", encode(Bottle(values=["hi"])), reframe(encode(first), lambda m: m.update(boxes=None))):
+        app.node.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+    app.ask.write(AnnotationRequest(request_id="", image=Image.rgb(np.zeros((H, W, 3), np.uint8), seq=1)))
+    app.ask.write(AnnotationRequest(request_id="g-1", image=Image.depth(np.ones((H, W), np.float32), seq=1)))
+    app.request("g-0", [[1, 2, 3, 4]], ["cup"])                        # the same id again
+    wait_until(lambda: app.rpc.ask("status")["queue"]["refused"].get("duplicate", 0)
+               > before["queue"]["refused"].get("duplicate", 0), what="the repeated id refused")
+    after = app.rpc.ask("status")
+    assert after["ports"]["/annotator/ask:i"]["dropped_bad"] == before["ports"]["/annotator/ask:i"]["dropped_bad"] + 3
+    assert after["queue"]["refused"]["bad_request"] == before["queue"]["refused"].get("bad_request", 0) + 2
+    assert after["queue"]["open"] == 1
+    page.wait_for_selector('svg#editor[data-request="g-0"]')
+    assert page.locator("#requests li").count() == 1
+    assert page.locator("#boxes g.box").get_attribute("data-label") == "mug"
+    assert app.rpc.call("withdraw g-0") == 'ok withdrew ["g-0"]'
+    page.wait_for_selector("#notice:has-text('Request g-0 withdrawn: withdrawn by the robot')")
     page.context.close()
