@@ -141,12 +141,18 @@ def open_page(browser: Browser, app: App, touch: bool = False) -> Page:
     return page
 
 
-def origin(page: Page, rid: str) -> tuple[float, float]:
-    """Where image pixel (0, 0) of request ``rid`` is on the screen (CSS px); the image is shown 1:1."""
+def origin(page: Page, rid: str):
+    """A function from image pixels of request ``rid`` to the screen (CSS px). The page zooms a small image
+    by a whole factor (320x240 is shown twice as large on a 1024x768 tablet)."""
     page.wait_for_selector(f'svg#editor[data-request="{rid}"]')
     box = page.locator("#editor").bounding_box()
-    assert box is not None and (box["width"], box["height"]) == (W, H)
-    return box["x"], box["y"]
+    assert box is not None
+    zoom = box["width"] / W
+    assert zoom == int(zoom) >= 1 and box["height"] == zoom * H, box
+
+    def at(x: float, y: float) -> tuple[float, float]:
+        return box["x"] + zoom * x, box["y"] + zoom * y
+    return at
 
 
 def drag(page: Page, start: tuple[float, float], end: tuple[float, float]) -> None:
@@ -165,20 +171,20 @@ def centre(page: Page, selector: str) -> tuple[float, float]:
 def test_edits_with_the_mouse_reach_the_tracker_exactly(app, browser, screenshots):
     page = open_page(browser, app)
     app.request("m-1", [[20, 30, 100, 110], [150, 40, 220, 120], [240, 150, 300, 220]], ["mug", "cup", "ball"])
-    x0, y0 = origin(page, "m-1")
+    at = origin(page, "m-1")
     assert page.locator("#boxes g.box").count() == 3 and page.locator("#classes button").count() == len(CLASSES)
     page.fill("#name", "alice")
-    page.mouse.click(x0 + 60, y0 + 70)                                 # select the mug
+    page.mouse.click(*at(60, 70))                                 # select the mug
     if screenshots:
         page.screenshot(path=str(screenshots / "annotator-queue.png"))
-    drag(page, centre(page, '[data-handle="se"]'), (x0 + 115, y0 + 120))   # its corner: +15, +10
-    drag(page, (x0 + 185, y0 + 80), (x0 + 175, y0 + 100))             # move the cup: -10, +20
+    drag(page, centre(page, '[data-handle="se"]'), at(115, 120))   # its corner: +15, +10
+    drag(page, at(185, 80), at(175, 100))             # move the cup: -10, +20
     page.fill("#label", "bottle")                                       # and call it a bottle (a new class)
     page.press("#label", "Enter")
-    page.mouse.click(x0 + 270, y0 + 185)                               # delete the ball
+    page.mouse.click(*at(270, 185))                               # delete the ball
     page.click("#delete")
     page.click("#add")                                                  # add a box, then call it a box
-    drag(page, (x0 + 30, y0 + 150), (x0 + 90, y0 + 200))
+    drag(page, at(30, 150), at(90, 200))
     page.click('#classes button[data-label="box"]')
     assert page.locator("#boxes g.box").count() == 3
     page.click("#submit")
@@ -225,21 +231,21 @@ def test_edits_by_touch_on_a_tablet(app, browser):
         touch("touchEnd")
 
     app.request("t-1", [[20, 30, 100, 110], [150, 40, 220, 120]], ["mug", "cup"])
-    x0, y0 = origin(page, "t-1")
+    at = origin(page, "t-1")
     page.fill("#name", "carol")
-    page.touchscreen.tap(x0 + 185, y0 + 80)                            # select the cup
+    page.touchscreen.tap(*at(185, 80))                            # select the cup
     page.wait_for_selector('#boxes g.selected[data-label="cup"]')
-    swipe(centre(page, '[data-handle="nw"]'), (x0 + 140, y0 + 35))     # its corner: -10, -5
+    swipe(centre(page, '[data-handle="nw"]'), at(140, 35))     # its corner: -10, -5
     page.wait_for_selector('#boxes g.selected[data-label="cup"] rect[x="140"][y="35"]')
-    swipe((x0 + 60, y0 + 70), (x0 + 80, y0 + 60))                      # move the mug: +20, -10
+    swipe(at(60, 70), at(80, 60))                      # move the mug: +20, -10
     page.wait_for_selector('#boxes g.selected[data-label="mug"] rect[x="40"][y="20"]')
     page.touchscreen.tap(*centre(page, '#classes button[data-label="ball"]'))
     page.wait_for_selector('#boxes g.selected[data-label="ball"]')   # a tap's click comes a moment later
     page.touchscreen.tap(*centre(page, "#add"))
     page.wait_for_selector("#editor.adding")
-    swipe((x0 + 200, y0 + 150), (x0 + 260, y0 + 230))                 # a new box, labelled as the last
+    swipe(at(200, 150), at(260, 230))                 # a new box, labelled as the last
     page.wait_for_selector('#boxes g.selected[data-label="ball"] rect[x="200"][y="150"]')
-    page.touchscreen.tap(x0 + 185, y0 + 80)                            # the cup again: delete it
+    page.touchscreen.tap(*at(185, 80))                            # the cup again: delete it
     page.wait_for_selector('#boxes g.selected[data-label="cup"]')
     page.touchscreen.tap(*centre(page, "#delete"))
     page.wait_for_function("document.querySelectorAll('#boxes g.box').length === 2")

@@ -105,7 +105,8 @@ function load(req) {
   const svg = $("editor");
   svg.setAttribute("viewBox", `0 0 ${req.width} ${req.height}`);
   const stage = $("stage");
-  state.scale = Math.min(1, (stage.clientWidth - 16) / req.width, (stage.clientHeight - 16) / req.height);
+  const fit = Math.min((stage.clientWidth - 16) / req.width, (stage.clientHeight - 16) / req.height);
+  state.scale = fit >= 1 ? Math.floor(fit) : fit;  // a whole zoom keeps image pixels on screen pixels
   svg.setAttribute("width", String(req.width * state.scale));
   svg.setAttribute("height", String(req.height * state.scale));
   const img = $("editor-image");
@@ -341,6 +342,9 @@ async function frameLoop() {
 function drawFrame(bitmap, dets) {
   const c = $("frame");
   if (c.width !== bitmap.width || c.height !== bitmap.height) { c.width = bitmap.width; c.height = bitmap.height; }
+  const live = $("live");
+  const fit = Math.min((live.clientWidth - 16) / c.width, (live.clientHeight - 48) / c.height);
+  c.style.width = `${c.width * (fit >= 1 ? Math.floor(fit) : fit)}px`;  // whole zoom, as the editor
   const g = c.getContext("2d");
   g.drawImage(bitmap, 0, 0);
   if (!dets) return;
