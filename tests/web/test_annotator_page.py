@@ -387,3 +387,19 @@ def test_garbage_and_bad_requests_on_the_bus_are_dropped_and_counted(app, browse
     assert app.rpc.call("withdraw g-0") == 'ok withdrew ["g-0"]'
     page.wait_for_selector("#notice:has-text('Request g-0 withdrawn: withdrawn by the robot')")
     page.context.close()
+
+
+def test_skip_shows_the_next_request_and_keeps_this_one_for_later(app, browser):
+    page = open_page(browser, app)
+    app.request("s-1", [[20, 30, 100, 110]], ["mug"])
+    app.request("s-2", [[150, 40, 220, 120]], ["cup"], seq=8)
+    origin(page, "s-1")
+    page.wait_for_selector("#queue-count:text-is('2')")
+    page.click("#skip")
+    origin(page, "s-2")
+    assert page.locator("#requests li").all_inner_texts() == ["s-2 (1 boxes) low_box", "s-1 (1 boxes) low_box"]
+    page.click("#skip")
+    origin(page, "s-1")
+    assert app.rpc.call("withdraw all") == 'ok withdrew ["s-1", "s-2"]'
+    page.wait_for_selector("#empty")
+    page.context.close()

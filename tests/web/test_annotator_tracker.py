@@ -1,0 +1,99 @@
+"""The refinement's human loop with a person on the page: the annotation tracker and the annotator as real
+processes, a real headless Chromium as the person. The tracker has no tracks, so it asks a human and pauses the
+exploration; the person draws the two objects on the page; the tracker forwards exactly those boxes to the
+detector as a human answer and resumes. A second ask that nobody answers times out on the annotator, which
+interrupts the tracker (``interrupt_rpc``): the exploration resumes without waiting for the tracker's own
+``human_timeout``."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from playwright.sync_api import sync_playwright
+
+from r1det.bus import Annotation, AnnotationRequest, Bottle, Image, connect
+from tests.helpers import wait_until
+
+CHROMIUM = Path("/usr/bin/chromium")
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(),
+                                reason="needs Debian's Chromium at /usr/bin/chromium (apt-get install chromium)")
+NAME = "AnnotationsPropagator"
+W, H = 320, 240
+
+
+def scene(t: int) -> np.ndarray:
+    img = np.full((H, W, 3), 110, np.uint8)
+    img[60:100, 40 + 2 * t:80 + 2 * t] = (200, 40, 40)
+    img[140:170, 220 - 2 * t:260 - 2 * t] = (40, 60, 210)
+    return img
+
+
+def ask(t: int) -> AnnotationRequest:
+    return AnnotationRequest(seq=t, stamp=float(t), request_id=f"ws-{t}", image=Image.rgb(scene(t), seq=t),
+                             boxes=np.zeros((0, 4), np.float32), labels=[], scores=[], reason="no_box: 0 boxes")
+
+
+def test_a_person_on_the_page_answers_the_tracker(procs, node):
+    procs.module("tracker", "human_timeout=600", name=NAME, node=node)
+    annotator = procs.module("annotator", f"interrupt_rpc=/{NAME}/rpc", node=node)
+    for src, dst in ((f"/{NAME}/ask:o", "/annotator/ask:i"), ("/annotator/reply:o", f"/{NAME}/reply:i")):
+        assert connect(node, src, dst)["ok"], (src, dst)
+    frames = node.out_port("/t/frames:o", Image, strict=True)
+    asks = node.out_port("/t/asks:o", AnnotationRequest, strict=True)
+    for src, dst in (("/t/frames:o", f"/{NAME}/image:i"), ("/t/asks:o", f"/{NAME}/ask:i")):
+        assert connect(node, src, dst)["ok"], (src, dst)
+    to_detector = node.in_port("/t/ann:i", Annotation, strict=True, connect=[f"/{NAME}/annotations:o"])
+    explore = node.in_port("/t/explore:i", Bottle, strict=True, connect=[f"/{NAME}/exploration:o"])
+    for port in (frames, asks):
+        wait_until(port.has_readers, what=f"the tracker reads {port.name}")
+    tracker = node.rpc_client(f"/{NAME}/rpc", timeout=10)
+    assert tracker.call("propagate") == "ok propagating"
+    url = wait_until(lambda: re.search(r"annotator: open (\S+)", annotator.log_path.read_text()), 10,
+                     what="the URL printed").group(1)
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=["--no-sandbox"])
+        page = browser.new_context(viewport={"width": 1024, "height": 768}).new_page()
+        page.goto(url)
+        page.wait_for_selector("#connection.ok")
+        frames.write(Image.rgb(scene(0), seq=0))
+        asks.write(ask(0))                                             # no tracks: a human is asked
+        page.wait_for_selector('svg#editor[data-request="ws-0"]')
+        assert explore.read(timeout=10).values == ["pause", "no_tracks"]
+        box = page.locator("#editor").bounding_box()
+        assert box is not None
+        zoom = box["width"] / W
+
+        def at(x, y):
+            return box["x"] + zoom * x, box["y"] + zoom * y
+        page.fill("#name", "frank")
+        for (x1, y1, x2, y2), label in (((40, 60, 80, 100), "mug_1"), ((220, 140, 260, 170), "book_2")):
+            page.click("#add")                                         # draw the object, then name it
+            page.mouse.move(*at(x1, y1))
+            page.mouse.down()
+            page.mouse.move(*at(x2, y2), steps=4)
+            page.mouse.up()
+            page.fill("#label", label)
+            page.press("#label", "Enter")
+        page.click("#submit")
+        fwd = wait_until(lambda: to_detector.read(timeout=1), 20, what="the person's answer forwarded")
+        assert (fwd.request_id, fwd.annotator, fwd.image_seq) == ("ws-0", "human:frank", 0)
+        assert fwd.boxes.tolist() == [[40, 60, 80, 100], [220, 140, 260, 170]] and fwd.labels == ["mug_1", "book_2"]
+        assert fwd.image is not None and np.array_equal(fwd.image.data, scene(0))
+        assert explore.read(timeout=10).values == ["resume"]
+
+        # a new object nobody draws: the annotator gives up after 1 s and interrupts the tracker
+        annotator_rpc = node.rpc_client("/annotator/rpc")
+        assert annotator_rpc.call("set timeout 1").startswith("ok")
+        assert tracker.call("stop") == "ok stopped" and tracker.call("propagate") == "ok propagating"
+        frames.write(Image.rgb(scene(1), seq=1))
+        asks.write(ask(1))
+        page.wait_for_selector('svg#editor[data-request="ws-1"]')
+        assert explore.read(timeout=10).values == ["pause", "no_tracks"]
+        page.wait_for_selector("#notice:has-text('Request ws-1 withdrawn: timed out')")
+        assert explore.read(timeout=10).values == ["resume"]           # the tracker was interrupted
+        wait_until(lambda: annotator_rpc.ask("stats")["interrupts"]["called"] == 1, what="interrupt counted")
+        assert tracker.ask("stats")["withdrawn"] == 1
+        browser.close()
