@@ -125,6 +125,7 @@ class AnnotatorServer:
         self._thread = threading.Thread(target=self._loop.run_forever, name="annotator-web", daemon=True)
         self._runner: web.AppRunner | None = None
         self._new_frame: asyncio.Condition | None = None
+        self._closing = False  # set by stop(): the viewer's waiting frame requests answer 204 at once
 
     # ---------------------------------------------------------------- life
     def start(self) -> str:
@@ -140,7 +141,8 @@ class AnnotatorServer:
                         web.get("/api/requests/{rid}/image", self._image), web.post("/api/answer", self._answer),
                         web.get("/api/frame", self._frame_handler), web.static("/static", STATIC)])
         app.on_shutdown.append(self._close_sockets)
-        self._runner = web.AppRunner(app, access_log=None)
+        # at shutdown, a request still running gets 1 s (the viewer's long polls are woken by stop() first)
+        self._runner = web.AppRunner(app, access_log=None, shutdown_timeout=1.0)
         await self._runner.setup()
         tls = None
         if self.config.tls_cert:
@@ -155,8 +157,10 @@ class AnnotatorServer:
         self.url = f"{'https' if tls else 'http'}://{shown}:{self.port}/?token={self.token}"
 
     def stop(self) -> None:
-        """Close the sockets and the server, end the loop thread."""
+        """Close the sockets and the server, end the loop thread (within about 1 s)."""
         if self._runner is not None and self._thread.is_alive():
+            self._closing = True
+            asyncio.run_coroutine_threadsafe(self._notify_frame(), self._loop).result(timeout=5)
             try:
                 asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=5)
             except (TimeoutError, RuntimeError) as e:
@@ -286,9 +290,11 @@ class AnnotatorServer:
         assert self._new_frame is not None
         async with self._new_frame:
             try:
-                await asyncio.wait_for(self._new_frame.wait_for(lambda: self._frame_index > after),
-                                       self.config.frame_wait)
+                news = self._new_frame.wait_for(lambda: self._closing or self._frame_index > after)
+                await asyncio.wait_for(news, self.config.frame_wait)
             except TimeoutError:
+                return web.Response(status=204)
+            if self._closing:
                 return web.Response(status=204)
         frame, index = self._frame, self._frame_index
         assert frame is not None

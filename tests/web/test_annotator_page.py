@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,8 +106,9 @@ def app(tmp_path_factory):
             wait_until(lambda: app.rpc.ask("status")["ports"]["/annotator/dets:i"]["received"] == 1,
                        what="the class list received")
             yield app
+            t0 = time.monotonic()
             assert app.rpc.call("quit") == "ok bye"               # the web server stops with the module
-            assert proc.wait(timeout=5) == 0
+            assert proc.wait(timeout=5) == 0 and time.monotonic() - t0 < 2.0
     finally:
         procs.stop_all()
 
