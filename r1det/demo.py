@@ -19,6 +19,10 @@ models under ``<data dir>/demo`` (``$R1DET_DATA`` or the XDG data dir), so the d
 models of your own runs; it starts by forgetting what an earlier demo taught. ``--keep`` leaves the
 application running afterwards (Ctrl-C stops it): type sentences in ``r1det rpc /manager/rpc`` and watch
 ``r1det read /detection/dets:o``.
+
+``--annotate``: a person answers the refinement's asks on the web annotation page instead of the simulated
+teacher (:func:`with_annotator`; the launcher prints the page's URL with its token, ``[annotator] annotator:
+open http://...``), and the refinement waits longer for the answers.
 """
 from __future__ import annotations
 
@@ -34,7 +38,33 @@ from r1det.boxes import pair_iou
 from r1det.bus import Detections, GroundTruth, SeqJoin
 from r1det.bus.config import data_home, load_bus_config
 from r1det.demo_refine import refinement_story, rpc_status, say
-from r1det.launcher import Launcher, load_manifest
+from r1det.launcher import Launcher, Manifest, ModuleSpec, load_manifest
+
+#: the tracker's ports the human side is wired to (ports/demo.toml: to the teacher)
+_ASK, _REPLY = "/AnnotationsPropagator/ask:o", "/AnnotationsPropagator/reply:i"
+#: what the page shows besides the asks: the head camera, the detections (and the class list), the robot's words
+_VIEWER = (("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o", "/annotator/dets:i"),
+           ("/manager/speak:o", "/annotator/speak:i"))
+
+
+def with_annotator(manifest: Manifest, timeout: float = 120.0) -> Manifest:
+    """``manifest`` with the web annotator (``/annotator/...``) where the simulated teacher was: the tracker's
+    asks go to the page, the page's answers to the tracker, the teacher's ground truth nowhere; the page also
+    gets the head camera, the detections and what the robot says. A request unanswered in ``timeout`` seconds
+    is dropped and the tracker interrupted (the exploration goes on)."""
+    teacher = [m for m in manifest.modules if m.kind == "teacher"]
+    if not teacher:
+        raise ValueError(f"manifest {manifest.name}: no teacher module to replace")
+    names = {m.name for m in teacher}
+    tracker_rpc = next((m.rpc_port for m in manifest.modules if m.kind == "tracker"), "")
+    annotator = ModuleSpec("annotator", "annotator", {"timeout": timeout, "interrupt_rpc": tracker_rpc})
+    modules = tuple(m for m in manifest.modules if m.kind != "teacher") + (annotator,)
+
+    def of_teacher(port: str) -> bool:
+        return any(port.startswith(f"/{n}/") for n in names)
+    kept = tuple(c for c in manifest.connections if not (of_teacher(c[0]) or of_teacher(c[1])))
+    added = ((_ASK, "/annotator/ask:i"), ("/annotator/reply:o", _REPLY)) + _VIEWER
+    return Manifest(f"{manifest.name}+annotator", modules, kept + added, manifest.path)
 
 
 class BlobQuality:
@@ -81,8 +111,10 @@ class BlobQuality:
         self._thread.join(2)
 
 
-def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: bool = True) -> int:
-    launcher = Launcher(load_manifest(manifest), load_bus_config())
+def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: bool = True,
+        annotate: bool = False) -> int:
+    app = load_manifest(manifest)
+    launcher = Launcher(with_annotator(app, timeout=learn_timeout) if annotate else app, load_bus_config())
     quality = None
     try:
         launcher.start()
@@ -148,7 +180,11 @@ def run(group: int, keep: bool, manifest: str, learn_timeout: float, refine: boo
         scores = None
         if refine and learned:
             figure = data_home() / "refinement_map.png"  # the demo's data dir (see main)
-            scores = refinement_story(node, group, timeout=learn_timeout * 3, figure=figure)
+            if annotate:
+                print("\n[annotate] open the annotation page (the URL above, '[annotator] annotator: open ...') "
+                      "and answer the robot's questions there")
+            scores = refinement_story(node, group, timeout=learn_timeout * (10 if annotate else 3), figure=figure,
+                                      human="annotator" if annotate else "teacher")
         if keep:
             print("\nThe application keeps running; Ctrl-C stops it. Try: r1det rpc /manager/rpc "
                   "(then 'what is this', 'forget the ...', 'have a look at this ...'), "
@@ -173,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--manifest", default="demo", help="application manifest (default: the shipped demo)")
     p.add_argument("--learn-timeout", type=float, default=120.0, help="seconds allowed to learn one object")
     p.add_argument("--no-refinement", action="store_true", help="stop after the supervised phase")
+    p.add_argument("--annotate", action="store_true",
+                   help="answer the refinement's questions yourself on the web annotation page (URL printed)")
     args = p.parse_args(argv)
     os.environ["R1DET_DATA"] = str(data_home() / "demo")  # the modules inherit it
-    return run(args.group, args.keep, args.manifest, args.learn_timeout, refine=not args.no_refinement)
+    return run(args.group, args.keep, args.manifest, args.learn_timeout, refine=not args.no_refinement,
+               annotate=args.annotate)

@@ -49,13 +49,15 @@ def say(manager, sentence: str) -> str:
 
 
 def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 180.0,
-                     figure: Path | None = None) -> tuple[LiveResult, LiveResult] | None:
+                     figure: Path | None = None, human: str = "teacher") -> tuple[LiveResult, LiveResult] | None:
     """Explore ``group``'s table-top ``arrangement`` and refine; the (before, after) scores, or None if the
-    refinement did not run to its end. Prints the story as it goes."""
+    refinement did not run to its end. Prints the story as it goes. ``human``: who answers the tracker's asks,
+    the simulated ``teacher`` or a person on the web ``annotator``."""
     clients = {name: node.rpc_client(port, timeout=30) for name, port in (
         ("sim", "/sim/rpc"), ("manager", "/manager/rpc"), ("detector", "/detection/rpc"),
         ("explorer", "/exploration/rpc"), ("selector", "/WSModule/rpc"), ("tracker", "/AnnotationsPropagator/rpc"),
-        ("teacher", "/teacher/rpc"), ("gaze", "/gaze/rpc"))}
+        ("human", f"/{human}/rpc"), ("gaze", "/gaze/rpc"))}
+    helper = "the simulated teacher draws the boxes" if human == "teacher" else "answer on the annotation page"
     speak = node.in_port("/demo/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
     before = LiveScore(node, "/demo/before", detections="/detection/refine/predictions:o")
     after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
@@ -79,8 +81,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
                 text = " ".join(str(v) for v in said.values)
                 asks += text.startswith("I am not sure")
                 if asks <= 3 or not text.startswith("I am not sure"):
-                    print(f"  Robot:   {text}" + ("  (the simulated teacher draws the boxes)"
-                                                  if text.startswith("I am not sure") else ""))
+                    print(f"  Robot:   {text}" + (f"  ({helper})" if text.startswith("I am not sure") else ""))
             return rpc_status(clients["manager"]).get("state") == "inference"
 
         if not _wait(refining, timeout):
@@ -90,7 +91,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
             print(f"  (the robot asked for help {asks} times in all)")
         took = time.monotonic() - t0
         scored_before = before.stop(classes)
-        stats = {name: rpc_stats(clients[name]) for name in ("selector", "tracker", "teacher")}
+        stats = {name: rpc_stats(clients[name]) for name in ("selector", "tracker", "human")}
         stats["detector"] = rpc_status(clients["detector"])
         last = stats["detector"].get("last_refinement") or {}
         print(f"  ({took:.0f} s: exploring, annotating and updating the model)")
@@ -118,7 +119,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
 
 
 def _report(stats: dict[str, dict], last: dict, before: LiveResult, after: LiveResult) -> None:
-    sel, trk, tea = stats["selector"], stats["tracker"], stats["teacher"]
+    sel, trk, hum = stats["selector"], stats["tracker"], stats["human"]
     print("\nRefinement summary")
     asked = sel.get("asked", {})
     why = ", ".join(f"{n} {c}" for c, n in asked.items() if n and c != "total")
@@ -126,8 +127,14 @@ def _report(stats: dict[str, dict], last: dict, before: LiveResult, after: LiveR
           f"self-labelled, {asked.get('total', '?')} asked ({why or 'none'}), {sel.get('skipped', '?')} skipped")
     causes = ", ".join(f"{n} {c}" for c, n in trk.get("by_cause", {}).items() if n)
     print(f"  tracker:  {trk.get('answered_by_tracker', '?')} asks answered from its tracks, "
-          f"{trk.get('sent_to_human', '?')} sent to the teacher ({causes or 'none'})")
-    print(f"  teacher:  {tea.get('images_annotated', '?')} images annotated, {tea.get('boxes_drawn', '?')} boxes drawn")
+          f"{trk.get('sent_to_human', '?')} sent to a human ({causes or 'none'})")
+    if "queue" in hum:  # the web annotator
+        q = hum["queue"]
+        print(f"  annotator: {q.get('answered', '?')} images annotated on the page, {q.get('boxes', '?')} boxes, "
+              f"{q.get('timed_out', '?')} unanswered")
+    else:
+        print(f"  teacher:  {hum.get('images_annotated', '?')} images annotated, "
+              f"{hum.get('boxes_drawn', '?')} boxes drawn")
     by = last.get("by", {})
     print(f"  detector: {last.get('images', 0)} new images ({', '.join(f'{n} by {w}' for w, n in by.items())}), "
           f"model updated in {last.get('seconds', 0):.1f} s")

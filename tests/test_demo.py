@@ -45,3 +45,25 @@ def test_blob_quality_pairs_by_frame_and_keeps_a_bounded_memory(node):
         assert s["streams"]["blob"]["pending"] == 0 and s["streams"]["blob"]["cleared"] == 1
     finally:
         quality.close()
+
+
+def test_with_annotator_puts_the_web_page_where_the_teacher_was():
+    from r1det.demo import with_annotator
+    from r1det.launcher import check_manifest, load_manifest
+
+    demo = load_manifest("demo")
+    app = with_annotator(demo, timeout=90.0)
+    check_manifest(app)                                    # every port exists, every type matches
+    kinds = [m.kind for m in app.modules]
+    assert "teacher" not in kinds and kinds.count("annotator") == 1
+    annotator = next(m for m in app.modules if m.kind == "annotator")
+    assert annotator.config == {"timeout": 90.0, "interrupt_rpc": "/AnnotationsPropagator/rpc"}
+    conns = set(app.connections)
+    assert {("/AnnotationsPropagator/ask:o", "/annotator/ask:i"),
+            ("/annotator/reply:o", "/AnnotationsPropagator/reply:i"),
+            ("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o", "/annotator/dets:i"),
+            ("/manager/speak:o", "/annotator/speak:i")} <= conns
+    assert not any("/teacher/" in a + b for a, b in conns)
+    assert conns - set(demo.connections) == {c for c in conns if "/annotator/" in c[0] + c[1]}  # nothing else moved
+    with pytest.raises(ValueError, match="no teacher"):
+        with_annotator(app)
