@@ -3,7 +3,10 @@
 In: ``/annotator/ask:i`` (AnnotationRequest, strict: connect ``/AnnotationsPropagator/ask:o``),
 ``/annotator/view:i`` (Image, latest: the head camera, ``/r1sim/head/rgbImage:o``), ``/annotator/dets:i``
 (Detections, latest: ``/detection/dets:o``; their ``classes`` are the labels offered), ``/annotator/speak:i``
-(Bottle: what the robot says, ``/manager/speak:o``). Out: ``/annotator/reply:o`` (Annotation,
+(Bottle: what the robot says, ``/manager/speak:o``), ``/annotator/cmd:i`` (Bottle: the spoken annotation
+commands ``select``, ``label <name>``, ``add``, ``delete``, ``done``, ``nothing``, ``skip``, acted on by every
+open page as if its buttons were pressed; anything else is refused and counted).
+Out: ``/annotator/reply:o`` (Annotation,
 ``annotator="human:<name>"``, exactly the boxes the person left, in image pixels: connect to
 ``/AnnotationsPropagator/reply:i``), ``/annotator/cmd:o`` (Bottle ``unanswered <request_id> <sentence>``
 when nobody answered a request within ``timeout`` seconds, for the manager to say).
@@ -27,12 +30,26 @@ from typing import Any
 
 from r1det.bus import Annotation, AnnotationRequest, Bottle, Detections, Image, InPort, OutPort, RpcError
 from r1det.config import library_config
+from r1det.detection.service.commands import valid_label
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
 from r1det.web.queue import AnnotationQueue, QueueConfig, ReplyError
 from r1det.web.server import AnnotatorServer, ServerConfig
 
 log = logging.getLogger(__name__)
+
+#: what a page does on each command (DESIGN §7: the original demo's spoken annotation)
+PAGE_COMMANDS = ("select", "label <name>", "add", "delete", "done", "nothing", "skip")
+
+
+def parse_command(words: list[str]) -> dict[str, str] | None:
+    """``["label", "mug"]`` -> ``{"command": "label", "label": "mug"}``; None for anything not in
+    :data:`PAGE_COMMANDS` (a label must be a class name: :func:`valid_label`)."""
+    if len(words) == 1 and words[0] in ("select", "add", "delete", "done", "nothing", "skip"):
+        return {"command": words[0]}
+    if len(words) == 2 and words[0] == "label" and valid_label(words[1]):
+        return {"command": "label", "label": words[1]}
+    return None
 
 
 @dataclass(frozen=True)
@@ -50,6 +67,7 @@ class AnnotatorModuleConfig(ModuleConfig, QueueConfig, ServerConfig):
     view: str = "/annotator/view:i"
     dets: str = "/annotator/dets:i"
     speak: str = "/annotator/speak:i"
+    cmd_in: str = "/annotator/cmd:i"
     reply: str = "/annotator/reply:o"
     cmd: str = "/annotator/cmd:o"
     interrupt_rpc: str = ""
@@ -64,6 +82,7 @@ class AnnotatorModule(Module):
     view_in: InPort[Image]
     dets_in: InPort[Detections]
     speak_in: InPort[Bottle]
+    commands_in: InPort[Bottle]
     reply_out: OutPort
     cmd_out: OutPort
     COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served (JSON)",
@@ -81,6 +100,9 @@ class AnnotatorModule(Module):
                              "(connect `/detection/dets:o`)"),
                 PortSpec("speak_in", cfg.speak, "in", Bottle, strict=True, queue_size=64, handler=cls.on_speak,
                          doc="what the robot says, shown on the pages (connect `/manager/speak:o`)"),
+                PortSpec("commands_in", cfg.cmd_in, "in", Bottle, strict=True, queue_size=64, handler=cls.on_command,
+                         doc="spoken annotation commands for the pages: `select`, `label <name>`, `add`, "
+                             "`delete`, `done`, `nothing`, `skip`"),
                 PortSpec("reply_out", cfg.reply, "out", Annotation, strict=True,
                          doc="the people's answers, `annotator` `human:<name>`, boxes in image pixels "
                              "(connect to `/AnnotationsPropagator/reply:i`)"),
@@ -92,6 +114,7 @@ class AnnotatorModule(Module):
         self.server = AnnotatorServer(library_config(ServerConfig, self.config), self.on_answer)
         self._interrupts: Queue[str] = Queue()
         self.interrupts = {"called": 0, "failed": 0}
+        self.commands = {"forwarded": 0, "refused": 0}
         if self.config.interrupt_rpc:
             self._tracker = self.node.rpc_client(self.config.interrupt_rpc, timeout=5.0)
             self.worker(self._interrupt_step, name="interrupt", idle_wait=0)
@@ -119,6 +142,16 @@ class AnnotatorModule(Module):
 
     def on_speak(self, msg: Bottle) -> None:
         self.server.speak(" ".join(str(v) for v in msg.values))
+
+    def on_command(self, msg: Bottle) -> None:
+        words = [str(v) for v in msg.values]
+        command = parse_command(words)
+        if command is None:
+            self.commands["refused"] += 1
+            log.info("annotation command refused: %r (expected %s)", " ".join(words), ", ".join(PAGE_COMMANDS))
+            return
+        self.commands["forwarded"] += 1
+        self.server.command(command)
 
     def update(self) -> None:
         for rid in self.queue.expire():
@@ -176,7 +209,7 @@ class AnnotatorModule(Module):
 
     def status(self) -> dict[str, Any]:
         return {"url": self.server.url.split("?")[0], "port": self.server.port, "queue": self.queue.stats(),
-                "web": self.server.stats(), "interrupts": self.interrupts}
+                "web": self.server.stats(), "interrupts": self.interrupts, "commands": self.commands}
 
     def close(self) -> None:
         self.server.stop()

@@ -5,7 +5,7 @@ Routes (every one behind the token, see :class:`ServerConfig`):
 * ``GET /`` the page (``static/index.html``), ``GET /static/<file>`` its script and style;
 * ``GET /ws`` a websocket that pushes JSON events: ``state`` (on connect: the open requests, the class list,
   recent speech), ``request`` (a new one), ``withdrawn`` (answered elsewhere, timed out or dropped: ``id``,
-  ``why``), ``classes``, ``speak``;
+  ``why``), ``classes``, ``speak``, ``command`` (a spoken annotation command: ``command``, ``label``);
 * ``GET /api/requests/<id>/image`` the request's image (PNG, lossless, so the person sees the asked pixels);
 * ``POST /api/answer`` an answer (JSON, see :mod:`r1det.web.queue`), handed to the module's ``on_answer``
   (run on an executor thread, so the module may take its lock); the reply is ``{"ok": true}`` or
@@ -16,7 +16,7 @@ Routes (every one behind the token, see :class:`ServerConfig`):
   frame when it has drawn one, so frames go at the rate the browser takes them and never queue up.
 
 Thread rule: the module calls :meth:`AnnotatorServer.add_request`, :meth:`withdraw`, :meth:`set_frame`,
-:meth:`set_detections` and :meth:`speak` from its own threads; each hands its data to the loop with
+:meth:`set_detections`, :meth:`speak` and :meth:`command` from its own threads; each hands its data to the loop with
 ``call_soon_threadsafe``, and only the loop touches the server's state.
 """
 from __future__ import annotations
@@ -193,6 +193,10 @@ class AnnotatorServer:
     def speak(self, text: str) -> None:
         """What the robot says, shown on every page."""
         self._call(self._speak, text)
+
+    def command(self, command: dict[str, str]) -> None:
+        """A spoken annotation command (``{"command": "add"}``, ...) for every page to act on."""
+        self._call(self._broadcast, {"type": "command", **command})
 
     def _call(self, fn: Callable[..., Any], *args: Any) -> None:
         if self._thread.is_alive() and not self._loop.is_closed():

@@ -52,6 +52,7 @@ class App:
     dets: OutPort
     view: OutPort
     speak: OutPort
+    voice: OutPort
     replies: InPort[Annotation]
     cmds: InPort[Bottle]
     rpc: RpcClient
@@ -92,8 +93,8 @@ def app(tmp_path_factory):
             url, token = wait_until(printed_url, 10, what="the URL printed at start-up")
             outs = {}
             for name, typ, dst in (("ask", AnnotationRequest, "ask"), ("dets", Detections, "dets"),
-                                   ("view", Image, "view"), ("speak", Bottle, "speak")):
-                outs[name] = node.out_port(f"/t/{name}:o", typ, strict=name in ("ask", "speak"))
+                                   ("view", Image, "view"), ("speak", Bottle, "speak"), ("voice", Bottle, "cmd")):
+                outs[name] = node.out_port(f"/t/{name}:o", typ, strict=name in ("ask", "speak", "voice"))
                 assert connect(node, f"/t/{name}:o", f"/annotator/{dst}:i")["ok"]
             replies = node.in_port("/t/reply:i", Annotation, strict=True, connect=["/annotator/reply:o"])
             cmds = node.in_port("/t/cmd:i", Bottle, strict=True, connect=["/annotator/cmd:o"])
@@ -404,4 +405,32 @@ def test_skip_shows_the_next_request_and_keeps_this_one_for_later(app, browser):
     origin(page, "s-1")
     assert app.rpc.call("withdraw all") == 'ok withdrew ["s-1", "s-2"]'
     page.wait_for_selector("#empty")
+    page.context.close()
+
+
+def test_spoken_commands_drive_the_page(app, browser):
+    page = open_page(browser, app)
+    app.request("v-1", [[20, 30, 100, 110], [150, 40, 220, 120]], ["mug", "cup"])
+    at = origin(page, "v-1")
+    page.fill("#name", "grace")
+
+    def say(*words: str, then: str) -> None:
+        app.voice.write(Bottle(values=list(words)))
+        page.wait_for_selector(then)
+    say("select", then='#boxes g.selected[data-label="mug"]')
+    say("select", then='#boxes g.selected[data-label="cup"]')
+    say("label", "ball", then='#boxes g.selected[data-label="ball"]')
+    say("select", then='#boxes g.selected[data-label="mug"]')
+    say("delete", then="#delete:disabled")
+    say("add", then="#editor.adding")
+    drag(page, at(30, 150), at(90, 200))
+    say("label", "box", then='#boxes g.selected[data-label="box"]')
+    before = app.rpc.ask("stats")["commands"]["refused"]
+    app.voice.write(Bottle(values=["label", "soda can"]))               # not a class name: refused
+    app.voice.write(Bottle(values=["jump"]))
+    wait_until(lambda: app.rpc.ask("stats")["commands"]["refused"] == before + 2, what="two commands refused")
+    app.voice.write(Bottle(values=["done"]))
+    reply = app.replies.read(timeout=10)
+    assert reply is not None and (reply.request_id, reply.annotator) == ("v-1", "human:grace")
+    assert reply.boxes.tolist() == [[150, 40, 220, 120], [30, 150, 90, 200]] and reply.labels == ["ball", "box"]
     page.context.close()

@@ -48,6 +48,8 @@ function onEvent(ev) {
     setClasses(ev.classes);
   } else if (ev.type === "speak") {
     said(ev.text);
+  } else if (ev.type === "command") {
+    spoken(ev);
   }
   refresh();
 }
@@ -313,6 +315,20 @@ function skip() {
   state.requests = state.requests.filter((r) => r.id !== req.id).concat([req]);
   state.current = null;
   refresh();
+}
+
+// A spoken command acts as the buttons do: "select" picks the next box, "label <name>" names the selected
+// (or next added) box, "add" starts drawing one, then "delete", "done" (submit), "nothing", "skip".
+function spoken(ev) {
+  if (!state.current) return;
+  const n = state.boxes.length;
+  if (ev.command === "select" && n) select((state.selected + 1) % n);
+  else if (ev.command === "label") { $("label").value = ev.label; applyLabel(); }
+  else if (ev.command === "add") setAdding(true);
+  else if (ev.command === "delete") deleteSelected();
+  else if (ev.command === "done") send(state.boxes, state.labels);
+  else if (ev.command === "nothing") send([], []);
+  else if (ev.command === "skip") skip();
 }
 
 // ---------------------------------------------------------------- live viewer
