@@ -42,16 +42,17 @@ from r1det.launcher import Launcher, Manifest, ModuleSpec, load_manifest
 
 #: the tracker's ports the human side is wired to (ports/demo.toml: to the teacher)
 _ASK, _REPLY = "/AnnotationsPropagator/ask:o", "/AnnotationsPropagator/reply:i"
-#: what the page shows besides the asks: the head camera, the detections (and the class list), the robot's words
+#: what the page gets besides the asks: the head camera, the detections (and the class list), the robot's
+#: words, and the annotation sentences the manager understood ("let me select one object", ...)
 _VIEWER = (("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o", "/annotator/dets:i"),
-           ("/manager/speak:o", "/annotator/speak:i"))
+           ("/manager/speak:o", "/annotator/speak:i"), ("/manager/annotate:o", "/annotator/cmd:i"))
 
 
 def with_annotator(manifest: Manifest, timeout: float = 120.0) -> Manifest:
     """``manifest`` with the web annotator (``/annotator/...``) where the simulated teacher was: the tracker's
     asks go to the page, the page's answers to the tracker, the teacher's ground truth nowhere; the page also
-    gets the head camera, the detections and what the robot says. A request unanswered in ``timeout`` seconds
-    is dropped and the tracker interrupted (the exploration goes on)."""
+    gets the head camera, the detections, what the robot says and the spoken annotation commands. A request
+    unanswered in ``timeout`` seconds is dropped and the tracker interrupted (the exploration goes on)."""
     teacher = [m for m in manifest.modules if m.kind == "teacher"]
     if not teacher:
         raise ValueError(f"manifest {manifest.name}: no teacher module to replace")

@@ -62,7 +62,7 @@ def test_with_annotator_puts_the_web_page_where_the_teacher_was():
     assert {("/AnnotationsPropagator/ask:o", "/annotator/ask:i"),
             ("/annotator/reply:o", "/AnnotationsPropagator/reply:i"),
             ("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o", "/annotator/dets:i"),
-            ("/manager/speak:o", "/annotator/speak:i")} <= conns
+            ("/manager/speak:o", "/annotator/speak:i"), ("/manager/annotate:o", "/annotator/cmd:i")} <= conns
     assert not any("/teacher/" in a + b for a, b in conns)
     assert conns - set(demo.connections) == {c for c in conns if "/annotator/" in c[0] + c[1]}  # nothing else moved
     with pytest.raises(ValueError, match="no teacher"):

@@ -1,6 +1,6 @@
 """The manager's behaviour: a sentence in, the other modules commanded, what the robot says out.
 
-Why one file of 600 lines: ``transitions`` binds every guard and action of ``fsm/manager.toml`` by name on one
+Why one file of about 630 lines: ``transitions`` binds every guard and action of ``fsm/manager.toml`` by name on one
 model object, and the sentences, the peers' replies and the refinement bookkeeping share that state.
 
 :class:`Dialogue` is the model of the state machine (``fsm/manager.toml``): its methods are the guards
@@ -165,6 +165,8 @@ class Dialogue:
         grammar, spec: default to the shipped ``fsm/grammar.toml`` and ``fsm/manager.toml``.
         clock: wall-clock seconds (``time.time``).
         received: the ``clock`` time the latest detections arrived, or None (then their stamp, the frame's time).
+        annotate: sends an annotation command (``["select"]``, ``["label", "mug"]``, ``["add"]``,
+            ``["delete"]``, ``["done"]``) to the web annotation page (default: nowhere).
     """
 
     #: fires an event of the state machine; added to the model by ``transitions`` (see :func:`build_machine`)
@@ -175,8 +177,10 @@ class Dialogue:
                  spec: MachineSpec | None = None, clock: Callable[[], float] = time.time,
                  recent: Callable[[], Sequence[Detections]] | None = None,
                  blobs: Callable[[], Sequence[Detections]] = lambda: (),
-                 received: Callable[[], float | None] = lambda: None) -> None:
+                 received: Callable[[], float | None] = lambda: None,
+                 annotate: Callable[[list[str]], object] = lambda words: None) -> None:
         self.services = services
+        self.annotate = annotate
         self.detections = detections
         self.recent = recent or (lambda: [d] if (d := self.detections()) is not None else [])
         self.blobs = blobs
@@ -602,6 +606,26 @@ class Dialogue:
     def gaze_home(self, **_) -> None:
         self._ask("gaze", "home")
         self._ok("go_home")
+
+    # ------------------------------------------------------------ annotation by voice, on the web page
+    def page_select(self, **_) -> None:
+        self._page(["select"], "page_select")
+
+    def page_label(self, label: str, **_) -> None:
+        self._page(["label", label], "page_label", label)
+
+    def page_add(self, **_) -> None:
+        self._page(["add"], "page_add")
+
+    def page_delete(self, **_) -> None:
+        self._page(["delete"], "page_delete")
+
+    def page_done(self, **_) -> None:
+        self._page(["done"], "page_done")
+
+    def _page(self, words: list[str], phrase: str, obj: str | None = None) -> None:
+        self.annotate(words)
+        self._ok(phrase, obj)
 
     def say_goodbye(self, **_) -> None:
         self._ask("gaze", "home", required=False)

@@ -5,9 +5,8 @@ In: ``/annotator/ask:i`` (AnnotationRequest, strict: connect ``/AnnotationsPropa
 (Detections, latest: ``/detection/dets:o``; their ``classes`` are the labels offered), ``/annotator/speak:i``
 (Bottle: what the robot says, ``/manager/speak:o``), ``/annotator/cmd:i`` (Bottle: the spoken annotation
 commands ``select``, ``label <name>``, ``add``, ``delete``, ``done``, ``nothing``, ``skip``, acted on by every
-open page as if its buttons were pressed; anything else is refused and counted).
-Out: ``/annotator/reply:o`` (Annotation,
-``annotator="human:<name>"``, exactly the boxes the person left, in image pixels: connect to
+open page as if its buttons were pressed; anything else is refused and counted). Out: ``/annotator/reply:o``
+(Annotation, ``annotator="human:<name>"``, exactly the boxes the person left, in image pixels: connect to
 ``/AnnotationsPropagator/reply:i``), ``/annotator/cmd:o`` (Bottle ``unanswered <request_id> <sentence>``
 when nobody answered a request within ``timeout`` seconds, for the manager to say).
 

@@ -5,7 +5,9 @@ In: ``/manager/cmd:i`` (Bottle sentences, spoken or typed; FIFO so none is lost)
 (Detections from ``/blobExtractor/roi:o``: the closest blob, the object "what is this" asks about),
 ``/manager/refine:i`` (Bottles from the tracker and the explorer while exploring: pause, resume, step,
 finished, failed; FIFO). Out:
-``/manager/speak:o`` (Bottle with one string: everything the robot says, replies and announcements).
+``/manager/speak:o`` (Bottle with one string: everything the robot says, replies and announcements),
+``/manager/annotate:o`` (Bottle: the annotation sentences, "let me select one object", "it is a <X>", "add
+one object", "delete it", "annotation completed", as commands for the web page's ``/annotator/cmd:i``).
 RPC: ``help``, ``status`` (state, the object being learned, warnings) and every sentence of the grammar
 (``fsm/grammar.toml``): the whole RPC line is the sentence, the reply is ``ok <what the robot says>`` or
 ``fail <why>``. The manager commands its peers over RPC (the table ``PEERS`` of
@@ -44,6 +46,7 @@ class ManagerModuleConfig(ModuleConfig, DialogueConfig):
     blob: str = "/manager/blob:i"
     refine: str = "/manager/refine:i"
     speak: str = "/manager/speak:o"
+    annotate: str = "/manager/annotate:o"
     peers: tuple[str, ...] = ()     # "<peer>=<rpc port>" for a peer not on its default port (see PEERS)
     rpc_timeout: float = 5.0        # seconds to wait for a command's reply
     poll_timeout: float = 2.0       # seconds to wait for the detector's status while training
@@ -95,6 +98,7 @@ class ManagerModule(Module):
     blob_in: InPort[Detections]
     refine_in: InPort[Bottle]
     speak_out: OutPort
+    annotate_out: OutPort
     SETTINGS = ("centre_radius", "max_age", "poll_period", "max_poll_failures", "train_timeout", "rpc_timeout",
                 "poll_timeout", "update_timeout", "blob_gap", "min_blob_overlap", "answer_window")
 
@@ -111,7 +115,10 @@ class ManagerModule(Module):
                          doc="while exploring: the tracker's `pause <cause>` / `resume`, the explorer's "
                              "`step i n name` / `finished n` / `failed <why>` (none lost)"),
                 PortSpec("speak_out", cfg.speak, "out", Bottle, strict=True,
-                         doc="everything the robot says (one string): replies and announcements"))
+                         doc="everything the robot says (one string): replies and announcements"),
+                PortSpec("annotate_out", cfg.annotate, "out", Bottle, strict=True,
+                         doc="annotation by voice: `select`, `label <name>`, `add`, `delete`, `done` "
+                             "(connect to `/annotator/cmd:i`)"))
 
     def configure(self) -> None:
         cfg = self.config
@@ -126,7 +133,8 @@ class ManagerModule(Module):
         self.services = BusServices(self.node, cfg)
         self.dialogue = Dialogue(self.services, self.latest_detections, dcfg, self.grammar,
                                  MachineSpec.load(cfg.machine or None), recent=self.recent_detections,
-                                 blobs=lambda: list(self.blobs), received=lambda: self.latest_at)
+                                 blobs=lambda: list(self.blobs), received=lambda: self.latest_at,
+                                 annotate=lambda words: self.annotate_out.write(Bottle(values=words)))
 
     def reconfigure(self, old: ManagerModuleConfig, new: ManagerModuleConfig) -> None:
         self.dialogue.config = library_config(DialogueConfig, new)

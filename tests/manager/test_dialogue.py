@@ -196,3 +196,17 @@ def test_config_is_validated():
                 {"blob_gap": -1}, {"min_blob_overlap": 0}, {"min_blob_overlap": 1.5}):
         with pytest.raises(ValueError):
             DialogueConfig(**bad)
+
+
+def test_annotation_sentences_go_to_the_page_in_any_state():
+    sent: list[list[str]] = []
+    d = Dialogue(RecordingServices(), annotate=sent.append)
+    for state in ("inference", "weakly_supervised_train"):
+        d.machine.set_state(state)
+        assert d.handle("let me select one object") == Reply(True, "I select the next box")
+        assert d.handle("it is a red mug") == Reply(True, "Ok, it is the red mug")
+        assert d.handle("add one object") == Reply(True, "Draw the new box on the page")
+        assert d.handle("delete it") == Reply(True, "I delete the box")
+        assert d.handle("annotation completed") == Reply(True, "Thank you, I send the annotation")
+        assert d.state == state
+    assert sent == [["select"], ["label", "red_mug"], ["add"], ["delete"], ["done"]] * 2

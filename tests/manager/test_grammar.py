@@ -30,6 +30,12 @@ SENTENCES = [
     ("return to home position", "go_home", {}),
     ("return to the home position", "go_home", {}),
     ("see you soon!", "goodbye", {}),
+    ("Let me select one object", "annotate_select", {}),
+    ("it is a mug", "annotate_label", {"label": "mug"}),
+    ("It's the soda can", "annotate_label", {"label": "soda_can"}),
+    ("add one object", "annotate_add", {}),
+    ("delete it", "annotate_delete", {}),
+    ("annotation completed!", "annotate_done", {}),
 ]
 
 

@@ -16,6 +16,8 @@ EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_i
           "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
           "detector_lost", "exploration_finished", "exploration_failed", "peer_lost", "tracker_paused",
           "tracker_resumed"]
+#: annotation by voice: in every state the sentence goes to the web page and the robot says so
+ANNOTATE_EVENTS = ["annotate_select", "annotate_label", "annotate_add", "annotate_delete", "annotate_done"]
 REFINEMENT_EVENTS = ["exploration_finished", "exploration_failed", "peer_lost", "tracker_paused", "tracker_resumed"]
 # state -> event -> (state after, ok)
 TABLE = {
@@ -31,6 +33,8 @@ TABLE = {
     # refinement_finished with no outcome given: "Sorry, I could not update my model: ..."
     R: {**{e: (R, False) for e in EVENTS}, "refinement_finished": (IN, False), "detector_lost": (IN, False)},
 }
+for _state, _row in TABLE.items():
+    _row.update({e: (_state, True) for e in ANNOTATE_EVENTS})
 
 
 def make_dialogue():
@@ -41,7 +45,7 @@ def make_dialogue():
 
 
 @pytest.mark.parametrize("state", [IN, S, W, R])
-@pytest.mark.parametrize("event", EVENTS)
+@pytest.mark.parametrize("event", EVENTS + ANNOTATE_EVENTS)
 def test_transition_table(state, event):
     d = make_dialogue()
     d.machine.set_state(state)
@@ -52,7 +56,7 @@ def test_transition_table(state, event):
 
 
 def test_table_covers_every_trigger_of_the_file():
-    assert set(EVENTS) == set(MachineSpec.load().triggers)
+    assert set(EVENTS + ANNOTATE_EVENTS) == set(MachineSpec.load().triggers)
     assert MachineSpec.load().initial == IN == make_dialogue().state
 
 

@@ -1,9 +1,13 @@
-"""The refinement's human loop with a person on the page: the annotation tracker and the annotator as real
-processes, a real headless Chromium as the person. The tracker has no tracks, so it asks a human and pauses the
-exploration; the person draws the two objects on the page; the tracker forwards exactly those boxes to the
-detector as a human answer and resumes. A second ask that nobody answers times out on the annotator, which
-interrupts the tracker (``interrupt_rpc``): the exploration resumes without waiting for the tracker's own
-``human_timeout``."""
+"""The refinement's human loop with a person on the page, and annotation by voice through the manager.
+
+First test: the annotation tracker and the annotator as real processes, a real headless Chromium as the
+person. The tracker has no tracks, so it asks a human and pauses the exploration; the person draws the two
+objects on the page; the tracker forwards exactly those boxes to the detector as a human answer and resumes.
+A second ask that nobody answers times out on the annotator, which interrupts the tracker
+(``interrupt_rpc``): the exploration resumes without waiting for the tracker's own ``human_timeout``.
+
+Second test: the manager and the annotator as real processes; sentences told to the manager ("let me select
+one object", "it is a ball", "delete it", "annotation completed") edit and submit the page's annotation."""
 from __future__ import annotations
 
 import re
@@ -13,7 +17,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
-from r1det.bus import Annotation, AnnotationRequest, Bottle, Image, connect
+from r1det.bus import Annotation, AnnotationRequest, Bottle, Image, Node, connect
 from tests.helpers import wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -96,4 +100,49 @@ def test_a_person_on_the_page_answers_the_tracker(procs, node):
         assert explore.read(timeout=10).values == ["resume"]           # the tracker was interrupted
         wait_until(lambda: annotator_rpc.ask("stats")["interrupts"]["called"] == 1, what="interrupt counted")
         assert tracker.ask("stats")["withdrawn"] == 1
+        browser.close()
+
+
+def open_page(p, url: str):
+    browser = p.chromium.launch(executable_path=str(CHROMIUM), args=["--no-sandbox"])
+    page = browser.new_context(viewport={"width": 1024, "height": 768}).new_page()
+    page.goto(url)
+    page.wait_for_selector("#connection.ok")
+    return browser, page
+
+
+def printed_url(proc) -> str:
+    return wait_until(lambda: re.search(r"annotator: open (\S+)", proc.log_path.read_text()), 10,
+                      what="the URL printed").group(1)
+
+
+def test_sentences_to_the_manager_edit_and_submit_the_page(procs, node: Node):
+    procs.module("manager", node=node)                                 # alone: annotation needs no peer
+    annotator = procs.module("annotator", node=node)
+    assert connect(node, "/manager/annotate:o", "/annotator/cmd:i")["ok"]
+    asks = node.out_port("/t/asks:o", AnnotationRequest, strict=True)
+    assert connect(node, "/t/asks:o", "/annotator/ask:i")["ok"]
+    replies = node.in_port("/t/reply:i", Annotation, strict=True, connect=["/annotator/reply:o"])
+    wait_until(asks.has_readers, what="the annotator reads the asks")
+    manager = node.rpc_client("/manager/rpc", timeout=15)
+    with sync_playwright() as p:
+        browser, page = open_page(p, printed_url(annotator))
+        req = ask(0)
+        req.boxes, req.labels, req.scores = (np.array([[40, 60, 80, 100], [220, 140, 260, 170]], np.float32),
+                                             ["mug", "cup"], np.array([0.3, 0.2], np.float32))
+        asks.write(req)
+        page.wait_for_selector('svg#editor[data-request="ws-0"]')
+        page.fill("#name", "heidi")
+
+        def tell(sentence: str, answer: str, then: str) -> None:
+            assert manager.call(sentence) == f"ok {answer}"
+            page.wait_for_selector(then)
+        tell("let me select one object", "I select the next box", '#boxes g.selected[data-label="mug"]')
+        tell("it is a ball", "Ok, it is the ball", '#boxes g.selected[data-label="ball"]')
+        tell("let me select one object", "I select the next box", '#boxes g.selected[data-label="cup"]')
+        tell("delete it", "I delete the box", "#delete:disabled")
+        assert manager.call("annotation completed") == "ok Thank you, I send the annotation"
+        reply = replies.read(timeout=10)
+        assert reply is not None and (reply.request_id, reply.annotator) == ("ws-0", "human:heidi")
+        assert reply.boxes.tolist() == [[40, 60, 80, 100]] and reply.labels == ["ball"]
         browser.close()
