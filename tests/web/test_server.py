@@ -129,3 +129,15 @@ def test_settings_are_checked():
         ServerConfig(tls_cert="a.pem")
     with pytest.raises(ValueError):
         ServerConfig(port=70000)
+
+
+def test_the_page_loads_only_its_own_files():
+    import re
+
+    from r1det.web.server import STATIC
+
+    html = (STATIC / "index.html").read_text()
+    refs = re.findall(r'(?:src|href)="([^"]+)"', html)
+    assert refs and all(r.startswith("/static/") for r in refs), refs        # no CDN, no other host
+    assert all((STATIC / r.removeprefix("/static/")).is_file() for r in refs)
+    assert re.search(r"https?://", (STATIC / "app.js").read_text()) is None   # the script fetches from its origin
