@@ -140,4 +140,5 @@ def test_the_page_loads_only_its_own_files():
     refs = re.findall(r'(?:src|href)="([^"]+)"', html)
     assert refs and all(r.startswith("/static/") for r in refs), refs        # no CDN, no other host
     assert all((STATIC / r.removeprefix("/static/")).is_file() for r in refs)
-    assert re.search(r"https?://", (STATIC / "app.js").read_text()) is None   # the script fetches from its origin
+    script = (STATIC / "app.js").read_text().replace('"http://www.w3.org/2000/svg"', "")  # a name, not a host
+    assert re.search(r"https?://", script) is None                       # the script fetches from its origin
