@@ -34,6 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 from aiohttp import WSMsgType, web
@@ -56,6 +57,10 @@ class ServerConfig:
         host: address to bind (``127.0.0.1``: this machine only; ``0.0.0.0``: the LAN).
         port: TCP port (0: a free one, printed at start-up and shown in ``status``).
         tls_cert, tls_key: PEM files; both given: HTTPS (and WSS) instead of HTTP.
+
+    Access (every route): the token in the query (``?token=``), an ``X-Token`` header or the cookie the page
+    sets; none: 401, a wrong one: 403. A request whose ``Origin`` is another site is refused too (403), so a
+    page elsewhere cannot use the cookie of a browser that opened ours.
         max_body: bytes an answer's body may have (more: 413).
         frame_wait: seconds ``/api/frame`` waits for a newer frame before answering 204.
         jpeg_quality: quality (1-100) of the viewer's JPEG frames.
@@ -249,6 +254,10 @@ class AnnotatorServer:
         if not hmac.compare_digest(given.encode(), self.token.encode()):
             self.refused["wrong_token"] += 1
             return web.Response(status=403, text="403: wrong token\n")
+        origin = request.headers.get("Origin")
+        if origin is not None and urlsplit(origin).netloc != request.host:  # another site's page, with our cookie
+            self.refused["other_origin"] += 1
+            return web.Response(status=403, text="403: another origin\n")
         response = await handler(request)
         response.headers.setdefault("Cache-Control", "no-store")
         response.headers.setdefault("Referrer-Policy", "no-referrer")

@@ -60,6 +60,21 @@ def test_answers_go_to_the_handler_and_its_status_comes_back(server, answers):
     assert server.stats()["refused"] == {"body_too_large": 1}
 
 
+def test_a_request_from_another_origin_is_refused(server, answers):
+    base = server.url.split("?")[0]
+
+    async def go(http):
+        h = {"X-Token": "secret"}
+        evil = await http.post(base + "api/answer", json={"request_id": "r-1"},
+                               headers={**h, "Origin": "http://evil.example"})
+        same = await http.post(base + "api/answer", json={"request_id": "r-1"},
+                               headers={**h, "Origin": base.rstrip("/")})
+        return evil.status, await evil.text(), same.status
+
+    assert fetch(go) == (403, "403: another origin\n", 200)
+    assert answers == [{"request_id": "r-1"}] and server.stats()["refused"] == {"other_origin": 1}
+
+
 def test_the_viewer_gets_the_newest_frame_only_and_204_when_none_is_new(server):
     base = server.url.split("?")[0]
     for seq in range(5):                                               # five frames before the page asks
