@@ -363,6 +363,11 @@ def test_the_live_viewer_shows_the_latest_frame_with_its_detections_and_speech(a
     assert pixel[2] > 200 and pixel[0] < 100                           # the box's blue edge, drawn on the page
     if screenshots:
         page.screenshot(path=str(screenshots / "annotator-viewer.png"))
+    app.request("l-1", [[20, 30, 100, 110]], ["mug"])                  # a request while the queue is hidden
+    page.wait_for_selector("#queue-count:text-is('1')")
+    page.click("#tab-queue")
+    origin(page, "l-1")                                                # laid out when shown: zoomed 2x
+    assert app.rpc.call("withdraw l-1") == 'ok withdrew ["l-1"]'
     page.context.close()
 
 

@@ -106,11 +106,6 @@ function load(req) {
   showError("");
   const svg = $("editor");
   svg.setAttribute("viewBox", `0 0 ${req.width} ${req.height}`);
-  const stage = $("stage");
-  const fit = Math.min((stage.clientWidth - 16) / req.width, (stage.clientHeight - 16) / req.height);
-  state.scale = fit >= 1 ? Math.floor(fit) : fit;  // a whole zoom keeps image pixels on screen pixels
-  svg.setAttribute("width", String(req.width * state.scale));
-  svg.setAttribute("height", String(req.height * state.scale));
   const img = $("editor-image");
   img.setAttribute("width", String(req.width));
   img.setAttribute("height", String(req.height));
@@ -119,6 +114,19 @@ function load(req) {
   svg.toggleAttribute("hidden", false);  // an SVG element has no .hidden property
   $("empty").hidden = true;
   $("request-info").textContent = `${req.id}: ${req.width}x${req.height}, ${req.reason || "asked"}`;
+  layout();
+}
+
+// The image as large as the stage allows: zoomed by a whole factor (image pixels stay on screen pixels),
+// or shrunk to fit. Again when the window changes or the queue is shown (a hidden stage has no size).
+function layout() {
+  const req = state.current;
+  const stage = $("stage");
+  if (!req || !stage.clientWidth) return;
+  const fit = Math.min((stage.clientWidth - 16) / req.width, (stage.clientHeight - 16) / req.height);
+  state.scale = fit >= 1 ? Math.floor(fit) : Math.max(fit, 0.1);
+  $("editor").setAttribute("width", String(req.width * state.scale));
+  $("editor").setAttribute("height", String(req.height * state.scale));
   render();
 }
 
@@ -381,6 +389,7 @@ function show(view) {
   for (const tab of document.querySelectorAll(".tab")) tab.classList.toggle("active", tab.dataset.view === view);
   $("queue").hidden = view !== "queue";
   $("viewer").hidden = view !== "viewer";
+  if (view === "queue") layout();
   const viewing = view === "viewer";
   if (viewing && !state.viewing) { state.viewing = true; frameLoop(); }
   state.viewing = viewing;
@@ -419,6 +428,7 @@ function main() {
   onTap($("skip"), skip);
   onTap($("notice"), () => { $("notice").hidden = true; });
   for (const tab of document.querySelectorAll(".tab")) onTap(tab, () => show(tab.dataset.view));
+  window.addEventListener("resize", () => { if (!state.drag) layout(); });
   document.addEventListener("keydown", (e) => {
     if (e.target instanceof HTMLInputElement) return;
     if (e.key === "Delete" || e.key === "Backspace") deleteSelected();
