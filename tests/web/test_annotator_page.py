@@ -2,9 +2,9 @@
 the annotator module as a real process on a real router: the test publishes the requests on a port
 connected to ``/annotator/ask:i`` and reads ``/annotator/reply:o``, as the tracker would.
 
-One router and one annotator serve the whole file (starting them takes seconds); every test uses its own
-request ids and leaves no request open. ``pytest --screenshots docs/img`` also writes the PNGs of
-``docs/annotator.md``.
+Why one file of 440 lines: one router, one annotator and one browser serve the whole file (starting them takes
+seconds); every test uses its own request ids and leaves no request open. ``pytest --screenshots docs/img``
+also writes the PNGs of ``docs/annotator.md``.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 // Every coordinate of a box is in image pixels [x1, y1, x2, y2]; the SVG's viewBox is the image, so a
 // pointer position maps to image pixels through the SVG's screen matrix. Edits move box sides by whole
 // pixels (a proposed box left alone is sent back exactly as it came).
-// About 400 lines in one file on purpose: the page has no build step, and one script keeps it that way.
+// About 450 lines in one file on purpose: the page has no build step, and one script keeps it that way.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
