@@ -10,6 +10,7 @@ back once the detector has learned X. With fake peers (RPC servers in the test p
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import numpy as np
@@ -122,6 +123,8 @@ class FakePeers:
     def __init__(self, node) -> None:
         self.calls: list[tuple[str, str]] = []
         self.detector: dict = {"state": "inference", "last_error": ""}
+        self.hung: set[str] = set()          # peers whose commands (but status) hang until `release` is set
+        self.release = threading.Event()
         self.servers = {peer: node.rpc_server(port, self._handler(peer)) for peer, port in self.PORTS.items()}
 
     def _handler(self, peer: str):
@@ -129,6 +132,8 @@ class FakePeers:
             if line == "status":
                 return "ok " + json.dumps(self.detector if peer == "detector" else {"state": "running"})
             self.calls.append((peer, line))
+            if peer in self.hung:
+                self.release.wait(60)
             if line == "stop refinement":
                 return "ok updating the model with 3 annotated frames"
             return "ok"
@@ -227,3 +232,26 @@ def test_what_is_this_names_the_object_on_the_blob(lone, node):
     wait_until(lambda: ask(True) == "ok It is the mug 1", what="the object on the blob named")
     ask(True, blob_boxes=(held, centre))  # two boxes: not a blob message, dropped and counted
     wait_until(lambda: status(manager)["blobs"]["dropped"] == 1, what="bad blob counted")
+
+
+def test_a_hung_peer_gets_a_clear_failure_within_the_rpc_timeout(procs, node):
+    """The explorer's RPC server takes the call and never answers: "explore the table" fails after rpc_timeout
+    (1 s) with a sentence naming the explorer, what was started is undone, and the manager answers meanwhile."""
+    peers = FakePeers(node)
+    peers.hung.add("explorer")
+    procs.module("manager", "poll_period=0.1", "rpc_timeout=1.0", node=node)
+    manager = node.rpc_client("/manager/rpc", timeout=15)
+    try:
+        t0 = time.monotonic()
+        reply = manager.call("explore the table")
+        took = time.monotonic() - t0
+        assert reply.startswith("fail") and "explorer" in reply, reply
+        assert took < 10, f"{took:.1f} s for a 1 s timeout"
+        assert status(manager)["state"] == "inference"
+        started = [("detector", "start refinement"), ("selector", "refine"), ("tracker", "propagate"),
+                   ("explorer", "start")]
+        assert peers.sent()[:4] == started
+        undone = [c for c in peers.sent()[4:] if c[0] != "explorer"]
+        assert undone == [("tracker", "stop"), ("selector", "stop"), ("detector", "stop refinement")], peers.sent()
+    finally:
+        peers.release.set()
