@@ -1,14 +1,16 @@
 """The launcher checks a manifest's connections against the modules' port tables before it starts
-anything: a wrong port name, a wrong direction or a type mismatch is an error naming the manifest line."""
+anything: a wrong port name, a wrong direction or a type mismatch is an error naming the manifest line.
+Where no router answers on a loopback endpoint it starts one (as ``r1det demo`` does) and stops it after."""
 from __future__ import annotations
 
 import io
 
 import pytest
 
-from r1det.bus import BusConfig
+from r1det.bus import BusConfig, Node
 from r1det.launcher import Launcher, ManifestError, check_manifest, load_manifest
 from r1det.resources import data_path
+from tests.helpers import connectable, free_port, make_frames
 
 APP = """\
 [app]
@@ -76,3 +78,21 @@ def test_a_bad_manifest_starts_nothing(tmp_path):
     assert "error: module camera (camera): bad configuration: rate must be positive" in out.getvalue()
     assert launcher.router is None and all(c.proc is None for c in launcher.children)
     assert "starting router" not in out.getvalue()
+
+
+def test_without_a_router_the_launcher_starts_one_and_stops_it_after(tmp_path):
+    frames = make_frames(tmp_path / "frames")
+    path = tmp_path / "one.toml"
+    path.write_text(f'[app]\nname = "one"\n\n[[modules]]\nkind = "camera"\n[modules.config]\nsource = "{frames}"\n')
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = BusConfig(connect=(endpoint,), namespace="test")
+    out = io.StringIO()
+    launcher = Launcher(load_manifest(path), bus, out=out)
+    try:
+        launcher.start()
+        assert f"starting router on {endpoint}" in out.getvalue()
+        with Node("probe", bus) as node:  # the module is a client of the router the launcher started
+            assert node.rpc_client("/camera/rpc", timeout=10).ask("status")["module"] == "camera"
+    finally:
+        launcher.stop()
+    assert launcher.router is None and not connectable(int(endpoint.rsplit(":", 1)[1])), out.getvalue()
