@@ -47,20 +47,22 @@ def test_teach_and_name_one_object_at_640x480(app, node):
     msg = wait_until(lambda: (m := dets.read(timeout=0.5)) is not None and m.image_seq >= 0 and m, FLOW_BUDGET,
                      what="detections")
     assert (msg.width, msg.height) == (W, H) and msg.classes == [obj]
-    # shown again in another motion, the head following it: after teaching the gaze goes home, where the
-    # object is off-centre (a limit measured in docs/benchmarks.md, `r1det bench naming --head`); this test
-    # is about the image size, so the head looks at the object as the teacher asks
-    assert sim.call(f"scene handheld {obj} rotation2d 100").startswith("ok")
+    # shown again, the head following it: after teaching the gaze goes home, where the object is off-centre
+    # (a limit measured in docs/benchmarks.md, `r1det bench naming --head`), so the head looks at it as the
+    # teacher asks. The same motion and seed replay the views it was taught on: this test is about the image
+    # size, not about how well a class taught on 60 frames generalises to new views (the naming benchmark).
+    assert sim.call(f"scene handheld {obj} mixed 0").startswith("ok")
     assert node.rpc_client("/gaze/rpc", timeout=30).call("track-blob") == "ok tracking the blob"
     wait_until(centred, 30, 0, what="the gaze centring the blob again")
     time.sleep(1.0)  # detections of frames with the object centred (the answer votes over the last second)
-    replies = []
+    replies, seen = [], []
     for _ in range(8):
         replies.append(manager.call("what is this"))
+        if (m := dets.read(timeout=0.5)) is not None:
+            seen.append([(label, round(float(score), 2), [round(float(v)) for v in box])
+                         for box, score, label in zip(m.boxes, m.scores, m.labels)])
         time.sleep(1.0)
     # With the 320x240 centre assumed, the object's box (centred near (320, 240)) lies 200 px from the
     # centre looked at (160, 120), beyond the 64 px radius, and the answer could only be "I don't know".
-    # How often it is named at 640x480 is the detector's accuracy (measured here: 2 of 5 answers in each of
-    # three runs, with 60 or 150 teaching frames), not what this test is about.
-    assert f"ok It is the {spoken}" in replies, replies
-    assert all(r in (f"ok It is the {spoken}", "ok I don't know") for r in replies), replies
+    assert f"ok It is the {spoken}" in replies, (replies, seen)
+    assert all(r in (f"ok It is the {spoken}", "ok I don't know") for r in replies), (replies, seen)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -61,6 +62,10 @@ class ExtractorConfig:
         channels_last layout (the same features to ~1e-6, a quarter faster on CPU; see
         ``EfficientNetLite0Backbone.fused_for_inference``).
     batch_size: images per backbone batch.
+    min_size / max_size: images are resized (aspect kept) by ``min(min_size / short side, max_size / long
+        side)`` before the backbone, as torchvision's GeneralizedRCNNTransform does, so a camera of another
+        resolution shows objects at the scale the stage was pre-trained on (the simulator's 320x240, where
+        the factor is 1 and nothing is resized). Boxes in and proposals out stay in the caller's pixels.
     """
 
     train_proposals: int = 500
@@ -69,10 +74,14 @@ class ExtractorConfig:
     head_dtype: str = "auto"
     fuse_backbone: bool = True
     batch_size: int = 8
+    min_size: int = 240
+    max_size: int = 320
 
     def __post_init__(self) -> None:
         if min(self.train_proposals, self.test_proposals, self.batch_size, self.pre_nms_top_n) <= 0:
             raise ValueError("train_proposals, test_proposals, pre_nms_top_n and batch_size must be positive")
+        if not 0 < self.min_size <= self.max_size:
+            raise ValueError(f"need 0 < min_size <= max_size, got {self.min_size} and {self.max_size}")
         resolve_dtype(self.head_dtype)  # raises ValueError for an unknown name
 
 
@@ -181,10 +190,42 @@ class FeatureExtractor:
             while (end < len(images) and end - start < self.config.batch_size
                    and getattr(images[end], "shape", None) == getattr(images[start], "shape", None)):
                 end += 1
-            trunk, sizes = self.trunk(list(images[start:end]))
-            out.extend(self.extract_from_trunk(trunk, sizes, mode, None if boxes is None else boxes[start:end]))
+            batch, factor = self._resized(list(images[start:end]))
+            given = None if boxes is None else boxes[start:end]
+            trunk, sizes = self.trunk(batch)
+            scaled = given if given is None or factor is None else [b * factor for b in given]
+            results = self.extract_from_trunk(trunk, sizes, mode, scaled)
+            if factor is not None:  # back to the caller's pixels; the given boxes exactly as given
+                h, w = images[start].shape[:2]
+                results = [(_unscaled(p, factor, w, h, None if given is None else given[k]), f)
+                           for k, (p, f) in enumerate(results)]
+            out.extend(results)
             start = end
         return out
+
+    def _resized(self, images: list[np.ndarray]) -> tuple[list[np.ndarray], Tensor | None]:
+        """Same-sized images at the stage's scale (see ExtractorConfig.min_size) and the factor from the
+        caller's pixels to theirs, Tensor[4] (x, y, x, y), or None where they are not resized."""
+        h, w = images[0].shape[:2]
+        scale = min(self.config.min_size / min(h, w), self.config.max_size / max(h, w))
+        nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
+        if (nw, nh) == (w, h):
+            return images, None
+        # area averaging when shrinking (no aliasing), bilinear when enlarging
+        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        return ([cv2.resize(np.ascontiguousarray(im), (nw, nh), interpolation=interp) for im in images],
+                torch.tensor([nw / w, nh / h, nw / w, nh / h]))
+
+
+def _unscaled(props: Tensor, factor: Tensor, width: int, height: int, given: Tensor | None) -> Tensor:
+    """Proposals Tensor[R, 4] of a resized image in the original ``width`` x ``height`` pixels, the first
+    rows replaced by the caller's ``given`` boxes Tensor[G, 4] (bit-exact, not scaled twice)."""
+    out = props / factor
+    out[:, 0::2] = out[:, 0::2].clamp(0, width)
+    out[:, 1::2] = out[:, 1::2].clamp(0, height)
+    if given is not None:
+        out[: given.shape[0]] = given
+    return out
 
 
 def _check_boxes(b: Tensor, i: int) -> Tensor:

@@ -85,6 +85,21 @@ def test_given_boxes_come_first_unchanged_then_the_proposals(extractor):
         extractor.extract(images, boxes=[torch.zeros(4), torch.zeros((0, 4))])
 
 
+def test_a_larger_camera_is_seen_at_the_pretraining_scale(extractor):
+    """A 640x480 frame is shrunk to 320x240 before the backbone (torchvision's min_size/max_size rule), so
+    it gives the 320x240 frame's proposals, in its own pixels, and the same features."""
+    small = frames(1, seed=6)[0]
+    large = small.repeat(2, axis=0).repeat(2, axis=1)  # 480x640, area-averaged back to exactly `small`
+    gt = torch.tensor([[20.0, 30.0, 200.0, 310.0]])
+    (ps, fs), = extractor.extract([small], mode="train", boxes=[gt / 2])
+    (pl, fl), = extractor.extract([large], mode="train", boxes=[gt])
+    assert torch.equal(pl[:1], gt)  # the given box exactly as given
+    assert torch.allclose(pl, ps * 2, atol=1e-4) and torch.allclose(fl, fs, atol=1e-5)
+    assert (pl[:, 2] <= 640).all() and (pl[:, 3] <= 480).all()
+    with pytest.raises(ValueError, match="min_size"):
+        ExtractorConfig(min_size=400, max_size=320)
+
+
 def test_satisfies_the_online_stage_protocol(extractor):
     from r1det.detection.offline.extractor_protocol import ProposalFeatures as Protocol
     from r1det.detection.offline.normalization import FeatureNormalizer
