@@ -42,6 +42,7 @@ from r1det.launcher import Launcher, Manifest, ModuleSpec, load_manifest
 
 #: the tracker's ports the human side is wired to (ports/demo.toml: to the teacher)
 _ASK, _REPLY = "/AnnotationsPropagator/ask:o", "/AnnotationsPropagator/reply:i"
+_WITHDRAW = "/AnnotationsPropagator/withdraw:o"  # asks the tracker no longer wants, off the page
 #: what the page gets besides the asks: the head camera, the detections (and the class list), the robot's
 #: words, and the annotation sentences the manager understood ("let me select one object", ...)
 _VIEWER = (("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o", "/annotator/dets:i"),
@@ -51,8 +52,9 @@ _VIEWER = (("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o"
 def with_annotator(manifest: Manifest, timeout: float = 120.0) -> Manifest:
     """``manifest`` with the web annotator (``/annotator/...``) where the simulated teacher was: the tracker's
     asks go to the page, the page's answers to the tracker, the teacher's ground truth nowhere; the page also
-    gets the head camera, the detections, what the robot says and the spoken annotation commands. A request
-    unanswered in ``timeout`` seconds is dropped and the tracker interrupted (the exploration goes on)."""
+    gets the head camera, the detections, what the robot says and the spoken annotation commands, and the
+    asks the tracker withdraws. A request unanswered in ``timeout`` seconds is dropped, the tracker
+    interrupted (the exploration goes on) and the manager told (it says so)."""
     teacher = [m for m in manifest.modules if m.kind == "teacher"]
     if not teacher:
         raise ValueError(f"manifest {manifest.name}: no teacher module to replace")
@@ -64,7 +66,8 @@ def with_annotator(manifest: Manifest, timeout: float = 120.0) -> Manifest:
     def of_teacher(port: str) -> bool:
         return any(port.startswith(f"/{n}/") for n in names)
     kept = tuple(c for c in manifest.connections if not (of_teacher(c[0]) or of_teacher(c[1])))
-    added = ((_ASK, "/annotator/ask:i"), ("/annotator/reply:o", _REPLY)) + _VIEWER
+    added = ((_ASK, "/annotator/ask:i"), ("/annotator/reply:o", _REPLY), (_WITHDRAW, "/annotator/withdraw:i"),
+             ("/annotator/cmd:o", "/manager/refine:i")) + _VIEWER
     return Manifest(f"{manifest.name}+annotator", modules, kept + added, manifest.path)
 
 

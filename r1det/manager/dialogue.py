@@ -267,6 +267,8 @@ class Dialogue:
             self.notice("tracker_paused", cause=ev.text)
         elif ev.kind == "resume":
             self.notice("tracker_resumed")
+        elif ev.kind == "unanswered":
+            self.notice("annotation_unanswered", why=ev.text)
         elif ev.kind == "finished":
             self.notice("exploration_finished")
         else:
@@ -480,6 +482,10 @@ class Dialogue:
 
     def note_resumed(self, **_) -> None:
         self.paused = None
+
+    def say_unanswered(self, why: str = "", **_) -> None:
+        """The web annotator's request timed out: the robot says so (the tracker resumes on its own)."""
+        self._ok("unanswered", why=why or "nobody annotated the image")
 
     def finish_on_request(self, **_) -> None:
         self._finish(self.phrase("stop_refinement"))

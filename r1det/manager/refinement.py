@@ -5,7 +5,8 @@ The protocol the refinement modules share, as the manager sees it:
 
 - ``/manager/refine:i`` receives Bottles from the tracker, ``["pause", <cause>]`` (it sent an ask to a
   human) and ``["resume"]``, and from the explorer ``["step", i, n, name]`` (step i of n reached, 1-based),
-  ``["finished", n]`` (the trajectory ended) and ``["failed", "<why>"]``.
+  ``["finished", n]`` (the trajectory ended) and ``["failed", "<why>"]``, and from the web annotator
+  ``["unanswered", <request_id>, "<sentence>"]`` (nobody answered a request on the page in time).
 - The detector answers ``stop refinement`` with ``ok updating the model with N annotated frames`` (a job
   started) or ``ok refinement stopped: no annotated frames, the model is unchanged``; its ``status`` then
   reports ``"state": "refine"`` until the job is over, then ``"inference"`` with ``last_refinement``
@@ -37,10 +38,10 @@ class RefineEvent:
     """One message of ``/manager/refine:i``.
 
     Attributes:
-        kind: "pause", "resume", "step", "finished" or "failed".
-        text: the pause's cause or the failure's reason ("" otherwise).
+        kind: "pause", "resume", "step", "finished", "failed" or "unanswered".
+        text: the pause's cause, the failure's reason or the annotator's sentence ("" otherwise).
         step, steps: for "step": step i of n (1-based); for "finished": steps = n.
-        name: the step's name.
+        name: the step's name; for "unanswered", the request id.
     """
 
     kind: str
@@ -69,6 +70,8 @@ def parse_refine_event(values: list[Any]) -> RefineEvent:
         return RefineEvent("resume")
     if kind in ("pause", "failed") and rest:
         return RefineEvent(kind, " ".join(str(v) for v in rest))
+    if kind == "unanswered" and len(rest) >= 2:
+        return RefineEvent("unanswered", " ".join(str(v) for v in rest[1:]), name=str(rest[0]))
     if kind == "finished" and len(rest) == 1:
         return RefineEvent("finished", steps=_count(rest[0], "finished n"))
     if kind == "step" and len(rest) == 3:
@@ -77,7 +80,7 @@ def parse_refine_event(values: list[Any]) -> RefineEvent:
             raise ValueError(f"step {i} of {n}: expected 1 <= i <= n")
         return RefineEvent("step", step=i, steps=n, name=str(rest[2]))
     raise ValueError(f"not a refinement event: {values!r}; expected [pause, cause], [resume], "
-                     "[step, i, n, name], [finished, n] or [failed, why]")
+                     "[step, i, n, name], [finished, n], [failed, why] or [unanswered, request_id, sentence]")
 
 
 def stop_reply_frames(text: str) -> int | None:

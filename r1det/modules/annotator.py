@@ -5,7 +5,9 @@ In: ``/annotator/ask:i`` (AnnotationRequest, strict: connect ``/AnnotationsPropa
 (Detections, latest: ``/detection/dets:o``; their ``classes`` are the labels offered), ``/annotator/speak:i``
 (Bottle: what the robot says, ``/manager/speak:o``), ``/annotator/cmd:i`` (Bottle: the spoken annotation
 commands ``select``, ``label <name>``, ``add``, ``delete``, ``done``, ``nothing``, ``skip``, acted on by every
-open page as if its buttons were pressed; anything else is refused and counted). Out: ``/annotator/reply:o``
+open page as if its buttons were pressed; anything else is refused and counted), ``/annotator/withdraw:i``
+(Bottle ``withdraw <request_id>``: the tracker no longer wants the answer, from
+``/AnnotationsPropagator/withdraw:o``; the pages take the request off). Out: ``/annotator/reply:o``
 (Annotation, ``annotator="human:<name>"``, exactly the boxes the person left, in image pixels: connect to
 ``/AnnotationsPropagator/reply:i``), ``/annotator/cmd:o`` (Bottle ``unanswered <request_id> <sentence>``
 when nobody answered a request within ``timeout`` seconds, for the manager to say).
@@ -67,6 +69,7 @@ class AnnotatorModuleConfig(ModuleConfig, QueueConfig, ServerConfig):
     dets: str = "/annotator/dets:i"
     speak: str = "/annotator/speak:i"
     cmd_in: str = "/annotator/cmd:i"
+    withdraw: str = "/annotator/withdraw:i"
     reply: str = "/annotator/reply:o"
     cmd: str = "/annotator/cmd:o"
     interrupt_rpc: str = ""
@@ -82,6 +85,7 @@ class AnnotatorModule(Module):
     dets_in: InPort[Detections]
     speak_in: InPort[Bottle]
     commands_in: InPort[Bottle]
+    withdraw_in: InPort[Bottle]
     reply_out: OutPort
     cmd_out: OutPort
     COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served (JSON)",
@@ -102,6 +106,9 @@ class AnnotatorModule(Module):
                 PortSpec("commands_in", cfg.cmd_in, "in", Bottle, strict=True, queue_size=64, handler=cls.on_command,
                          doc="spoken annotation commands for the pages: `select`, `label <name>`, `add`, "
                              "`delete`, `done`, `nothing`, `skip`"),
+                PortSpec("withdraw_in", cfg.withdraw, "in", Bottle, strict=True, queue_size=64,
+                         handler=cls.on_withdraw, doc="`withdraw <request_id>`: the tracker no longer wants the "
+                                                      "answer (connect `/AnnotationsPropagator/withdraw:o`)"),
                 PortSpec("reply_out", cfg.reply, "out", Annotation, strict=True,
                          doc="the people's answers, `annotator` `human:<name>`, boxes in image pixels "
                              "(connect to `/AnnotationsPropagator/reply:i`)"),
@@ -151,6 +158,16 @@ class AnnotatorModule(Module):
             return
         self.commands["forwarded"] += 1
         self.server.command(command)
+
+    def on_withdraw(self, msg: Bottle) -> None:
+        """``withdraw <request_id>`` from the tracker: off the pages (an unknown or answered id: nothing)."""
+        words = [str(v) for v in msg.values]
+        if len(words) != 2 or words[0] != "withdraw":
+            self.commands["refused"] += 1
+            log.info("withdraw message refused: %r (expected withdraw <request_id>)", " ".join(words))
+            return
+        for rid in self.queue.withdraw(words[1]):
+            self.server.withdraw(rid, "withdrawn by the robot")
 
     def update(self) -> None:
         for rid in self.queue.expire():

@@ -7,7 +7,8 @@ asks, from ``/WSModule/ask:o``), ``/AnnotationsPropagator/reply:i`` (Annotation:
 to the detector's ``/detection/refine/annotations:i``: the tracker's own answers, ``annotator="tracker"``,
 and the humans' answers with the asked frame attached), ``/AnnotationsPropagator/ask:o``
 (AnnotationRequest to a human, ``reason`` = the cause), ``/AnnotationsPropagator/exploration:o`` (Bottle
-``pause <cause>`` / ``resume`` for the explorer and the manager).
+``pause <cause>`` / ``resume`` for the explorer and the manager), ``/AnnotationsPropagator/withdraw:o``
+(Bottle ``withdraw <request_id>``: an ask to a human no longer wanted, for the web annotator's pages).
 
 Behaviour and policies: :mod:`r1det.refinement.tracking`. The handlers only queue what arrives; one
 worker thread, off the module lock, hands it to the :class:`~r1det.refinement.tracking.AnnotationTracker`
@@ -48,6 +49,7 @@ class TrackerModuleConfig(ModuleConfig, TrackerConfig):
     annotations: str = "/AnnotationsPropagator/annotations:o"
     ask_out: str = "/AnnotationsPropagator/ask:o"
     exploration: str = "/AnnotationsPropagator/exploration:o"
+    withdraw: str = "/AnnotationsPropagator/withdraw:o"
     autostart: bool = False
     frame_queue: int = 32
 
@@ -68,6 +70,7 @@ class TrackerModule(Module):
     annotations_out: OutPort
     ask_out: OutPort
     exploration_out: OutPort
+    withdraw_out: OutPort
     COMMANDS = {
         "propagate": "track the refinement frames and answer the selector's asks",
         "interrupt": "withdraw the human ask (and the queued asks), resume the exploration",
@@ -95,6 +98,9 @@ class TrackerModule(Module):
                      doc="asks for a human, `reason` = no_tracks, track_failed, overlap or too_old"),
             PortSpec("exploration_out", cfg.exploration, "out", Bottle, strict=True,
                      doc="`pause <cause>` when a human is asked, `resume` when no ask is pending any more"),
+            PortSpec("withdraw_out", cfg.withdraw, "out", Bottle, strict=True,
+                     doc="`withdraw <request_id>`: an ask to a human no longer wanted (interrupted, stopped, "
+                         "timed out; connect `/annotator/withdraw:i`)"),
         )
 
     def configure(self) -> None:
@@ -112,7 +118,7 @@ class TrackerModule(Module):
         self._wake = threading.Event()
         self.wrong_encoding = 0
         self.frames_dropped = 0
-        self.published = {"annotations": 0, "asks": 0, "exploration": 0}
+        self.published = {"annotations": 0, "asks": 0, "exploration": 0, "withdrawn": 0}
         self.worker(self._step, name="tracker", idle_wait=0.0)
 
     def reconfigure(self, old: TrackerModuleConfig, new: TrackerModuleConfig) -> None:
@@ -173,6 +179,9 @@ class TrackerModule(Module):
         for values in actions.exploration:
             self.exploration_out.write(Bottle(values=list(values)))
             self.published["exploration"] += 1
+        for rid in actions.withdrawn:
+            self.withdraw_out.write(Bottle(values=["withdraw", rid]))
+            self.published["withdrawn"] += 1
 
     # ------------------------------------------------------------ rpc
     def respond(self, words: list[Any]) -> str | None:

@@ -132,20 +132,24 @@ class Actions:
         annotations: to the detector (``annotations:o``): the tracker's answers and the humans' answers.
         asks: to a human (``ask:o``).
         exploration: Bottle values for the explorer (``exploration:o``): ``["pause", cause]``, ``["resume"]``.
+        withdrawn: ids of asks sent to a human that are no longer wanted (``withdraw:o``: the page takes them
+            off).
     """
 
     annotations: list[Annotation] = field(default_factory=list)
     asks: list[AnnotationRequest] = field(default_factory=list)
     exploration: list[list[Any]] = field(default_factory=list)
+    withdrawn: list[str] = field(default_factory=list)
 
     def extend(self, other: Actions) -> Actions:
         self.annotations += other.annotations
         self.asks += other.asks
         self.exploration += other.exploration
+        self.withdrawn += other.withdrawn
         return self
 
     def __bool__(self) -> bool:
-        return bool(self.annotations or self.asks or self.exploration)
+        return bool(self.annotations or self.asks or self.exploration or self.withdrawn)
 
 
 @dataclass(frozen=True)
@@ -293,7 +297,7 @@ class AnnotationTracker:
         self.queued.clear()
         self.pending = None
         self._catch_up()  # the frames kept while waiting, with the old tracks
-        return Actions(exploration=[["resume"]])
+        return Actions(exploration=[["resume"]], withdrawn=[rid])
 
     # ------------------------------------------------------------ frames
     def on_frame(self, seq: int, image: np.ndarray) -> Actions:

@@ -15,10 +15,11 @@ IN, S, W, R = "inference", "supervised_train", "weakly_supervised_train", "refin
 EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",
           "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
           "detector_lost", "exploration_finished", "exploration_failed", "peer_lost", "tracker_paused",
-          "tracker_resumed"]
+          "tracker_resumed", "annotation_unanswered"]
 #: annotation by voice: in every state the sentence goes to the web page and the robot says so
 ANNOTATE_EVENTS = ["annotate_select", "annotate_label", "annotate_add", "annotate_delete", "annotate_done"]
-REFINEMENT_EVENTS = ["exploration_finished", "exploration_failed", "peer_lost", "tracker_paused", "tracker_resumed"]
+REFINEMENT_EVENTS = ["exploration_finished", "exploration_failed", "peer_lost", "tracker_paused", "tracker_resumed",
+                     "annotation_unanswered"]
 # state -> event -> (state after, ok)
 TABLE = {
     IN: {"train": (S, True), "forget": (IN, True), "forget_all": (IN, True), "explore": (W, True),
@@ -29,7 +30,7 @@ TABLE = {
     S: {**{e: (S, False) for e in EVENTS}, "training_finished": (IN, True), "detector_lost": (IN, False)},
     W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (R, True), "exploration_finished": (R, True),
         "exploration_failed": (R, True), "peer_lost": (R, True), "tracker_paused": (W, True),
-        "tracker_resumed": (W, True), "detector_lost": (IN, False)},
+        "tracker_resumed": (W, True), "annotation_unanswered": (W, True), "detector_lost": (IN, False)},
     # refinement_finished with no outcome given: "Sorry, I could not update my model: ..."
     R: {**{e: (R, False) for e in EVENTS}, "refinement_finished": (IN, False), "detector_lost": (IN, False)},
 }

@@ -65,6 +65,11 @@ def test_the_full_story_trajectory_end_with_a_human_asked(rig):
     d.on_refine(["pause", "overlap"])  # a new pause: asked again
     d.on_refine(["resume"])
     assert d.take_spoken() == [NOT_SURE]
+    # the web annotator's request timed out: the robot says so, then the tracker resumes
+    d.on_refine(["pause", "no_tracks"])
+    d.on_refine(["unanswered", "ws-9", "nobody annotated the image in 120 seconds"])
+    d.on_refine(["resume"])
+    assert d.take_spoken() == [NOT_SURE, "Never mind, nobody annotated the image in 120 seconds; I go on exploring"]
 
     s.replies[("detector", "stop refinement")] = UPDATING
     s.calls.clear()
@@ -82,7 +87,7 @@ def test_the_full_story_trajectory_end_with_a_human_asked(rig):
     assert d.state == "inference"
     assert d.take_spoken() == ["I updated my model with 12 new images (2 from you)"]
     assert s.sent("gaze") == ["home"]
-    assert d.status()["refine_events"] == {"taken": 7, "ignored": 0, "bad": 0}
+    assert d.status()["refine_events"] == {"taken": 10, "ignored": 0, "bad": 0}
     d.on_refine(["resume"])  # a late event: ignored, nothing said
     assert d.take_spoken() == [] and d.status()["refine_events"]["ignored"] == 1
 

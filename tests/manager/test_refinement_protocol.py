@@ -21,8 +21,10 @@ def test_events():
     assert parse_refine_event(["step", 2, 5, "look left"]) == RefineEvent("step", step=2, steps=5, name="look left")
     assert parse_refine_event(["finished", 5]) == RefineEvent("finished", steps=5)
     assert parse_refine_event(["failed", "step", 3, "timed out"]) == RefineEvent("failed", "step 3 timed out")
+    assert (parse_refine_event(["unanswered", "ws-7", "nobody annotated the image in 120 seconds"])
+            == RefineEvent("unanswered", "nobody annotated the image in 120 seconds", name="ws-7"))
     for bad in ([], [1], ["pause"], ["resume", 1], ["step", 0, 5, "x"], ["step", 1, 5], ["finished", "5"],
-                ["finished", 1.5], ["stop"]):
+                ["finished", 1.5], ["stop"], ["unanswered", "ws-7"]):
         with pytest.raises(ValueError):
             parse_refine_event(bad)
 

@@ -257,7 +257,7 @@ def test_a_human_ask_times_out_and_its_late_answer_is_ignored(clock):
     assert not tr.tick()
     clock.t += 2.0
     out = tr.tick()
-    assert out.exploration == [["resume"]] and not out.asks
+    assert out.exploration == [["resume"]] and not out.asks and out.withdrawn == [req.request_id]
     s = tr.stats()
     assert s["timed_out"] == 1 and s["pending"] is None and s["dropped"]["queued_withdrawn"] == 1
     assert s["frames_tracked"] == 2  # the kept frame was tracked once the wait ended
@@ -270,12 +270,13 @@ def test_interrupt_withdraws_and_resumes_and_stop_ends_propagation(clock):
     tr.on_frame(0, scene(0))
     req = ask(0)
     tr.on_ask(req)
-    assert tr.interrupt().exploration == [["resume"]]
+    out = tr.interrupt()
+    assert out.exploration == [["resume"]] and out.withdrawn == [req.request_id]  # off the annotator's pages
     assert not tr.interrupt()  # nothing pending: nothing to say
     assert not tr.on_reply(answer(req)) and tr.stats()["dropped"]["reply_withdrawn"] == 1
     tr.on_ask(ask(0, rid="ws-0b"))
     out = tr.stop()
-    assert out.exploration == [["resume"]] and not tr.propagating
+    assert out.exploration == [["resume"]] and out.withdrawn == ["ws-0b"] and not tr.propagating
     assert not tr.on_ask(ask(1)) and not tr.on_frame(1, scene(1))
     s = tr.stats()
     assert s["dropped"]["ask_not_propagating"] == 1 and s["dropped"]["frame_not_propagating"] == 1

@@ -42,7 +42,8 @@ def ask(t: int) -> AnnotationRequest:
 def test_a_person_on_the_page_answers_the_tracker(procs, node):
     procs.module("tracker", "human_timeout=600", name=NAME, node=node)
     annotator = procs.module("annotator", f"interrupt_rpc=/{NAME}/rpc", node=node)
-    for src, dst in ((f"/{NAME}/ask:o", "/annotator/ask:i"), ("/annotator/reply:o", f"/{NAME}/reply:i")):
+    for src, dst in ((f"/{NAME}/ask:o", "/annotator/ask:i"), ("/annotator/reply:o", f"/{NAME}/reply:i"),
+                     (f"/{NAME}/withdraw:o", "/annotator/withdraw:i")):
         assert connect(node, src, dst)["ok"], (src, dst)
     frames = node.out_port("/t/frames:o", Image, strict=True)
     asks = node.out_port("/t/asks:o", AnnotationRequest, strict=True)
@@ -88,18 +89,28 @@ def test_a_person_on_the_page_answers_the_tracker(procs, node):
         assert fwd.image is not None and np.array_equal(fwd.image.data, scene(0))
         assert explore.read(timeout=10).values == ["resume"]
 
-        # a new object nobody draws: the annotator gives up after 1 s and interrupts the tracker
-        annotator_rpc = node.rpc_client("/annotator/rpc")
-        assert annotator_rpc.call("set timeout 1").startswith("ok")
-        assert tracker.call("stop") == "ok stopped" and tracker.call("propagate") == "ok propagating"
+        # the robot no longer needs an answer (the manager interrupts the tracker): the page is told at once
+        assert tracker.call("stop") == "ok stopped" and tracker.call("propagate") == "ok propagating"  # no tracks
         frames.write(Image.rgb(scene(1), seq=1))
         asks.write(ask(1))
         page.wait_for_selector('svg#editor[data-request="ws-1"]')
         assert explore.read(timeout=10).values == ["pause", "no_tracks"]
-        page.wait_for_selector("#notice:has-text('Request ws-1 withdrawn: timed out')")
+        assert tracker.call("interrupt") == "ok withdrew ws-1"
+        page.wait_for_selector("#notice:has-text('Request ws-1 withdrawn: withdrawn by the robot')")
+        assert explore.read(timeout=10).values == ["resume"]
+        annotator_rpc = node.rpc_client("/annotator/rpc")
+        wait_until(lambda: annotator_rpc.ask("stats")["queue"]["withdrawn"] == 1, what="withdrawal counted")
+
+        # a new object nobody draws: the annotator gives up after 1 s and interrupts the tracker
+        assert annotator_rpc.call("set timeout 1").startswith("ok")
+        frames.write(Image.rgb(scene(2), seq=2))
+        asks.write(ask(2))
+        page.wait_for_selector('svg#editor[data-request="ws-2"]')
+        assert explore.read(timeout=10).values == ["pause", "no_tracks"]
+        page.wait_for_selector("#notice:has-text('Request ws-2 withdrawn: timed out')")
         assert explore.read(timeout=10).values == ["resume"]           # the tracker was interrupted
         wait_until(lambda: annotator_rpc.ask("stats")["interrupts"]["called"] == 1, what="interrupt counted")
-        assert tracker.ask("stats")["withdrawn"] == 1
+        assert tracker.ask("stats")["withdrawn"] == 2
         browser.close()
 
 
