@@ -142,6 +142,22 @@ class Processes:
                 p.wait()
 
 
+def start_router(procs: Processes, *argv: str) -> str:
+    """``r1det server --listen <free port> ARGV...``; returns its endpoint once it accepts connections."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = procs.start("server", "--listen", endpoint, *argv)
+    wait_until(lambda: proc.poll() is None and connectable(port), 15,
+               what=f"router on {endpoint} ({proc.log_path.read_text() if proc.poll() is not None else ''})")
+    return endpoint
+
+
+def bus_file(path: Path, **settings: object) -> str:
+    """A bus config file ``[bus]`` with ``settings`` (e.g. users_file, user, password); returns its path."""
+    path.write_text("[bus]\n" + "".join(f'{k} = "{v}"\n' for k, v in settings.items()))
+    return str(path)
+
+
 # ---------------------------------------------------------------- test inputs
 def make_frames(folder: Path, n: int = 6) -> Path:
     """A camera folder (``r1det module camera --set source=FOLDER``): RGB frames uint8 [240, 320, 3] of

@@ -10,19 +10,9 @@ import sys
 import pytest
 
 from r1det.bus import BusConfig, BusError, Image, Node, list_ports
-from tests.helpers import Processes, connectable, free_port, make_frames, wait_until
+from tests.helpers import Processes, bus_file, free_port, make_frames, start_router, wait_until
 
 CAMERA_PORTS = {"/camera/rpc", "/camera/rgbImage:o", "/camera/depthImage:o"}
-
-
-def start_router(procs: Processes, *argv: str) -> str:
-    """``r1det server --listen <free port> ARGV...``; returns its endpoint once it accepts connections."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = procs.start("server", "--listen", endpoint, *argv)
-    wait_until(lambda: proc.poll() is None and connectable(port), 15,
-               what=f"router on {endpoint} ({proc.log_path.read_text() if proc.poll() is not None else ''})")
-    return endpoint
 
 
 def sees_the_camera(node: Node) -> bool:
@@ -56,11 +46,6 @@ def test_a_client_of_a_federated_router_reaches_the_robot_routers_modules(router
     rpc = subprocess.run([*cli, "rpc", "/camera/rpc", "status", "--connect", laptop], env=procs.env,
                          capture_output=True, text=True, timeout=60)
     assert rpc.returncode == 0 and rpc.stdout.startswith('Response: ok {"module": "camera"'), (rpc.stdout, rpc.stderr)
-
-
-def bus_file(path, **settings: str) -> str:
-    path.write_text("[bus]\n" + "".join(f'{k} = "{v}"\n' for k, v in settings.items()))
-    return str(path)
 
 
 @pytest.fixture
