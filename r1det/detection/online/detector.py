@@ -98,6 +98,9 @@ class OnlineDetector:
         self.dataset = DetectionDataset(self.feature_dim)
         self._classifiers: dict[str, Falkon] = {}
         self._refiners: dict[str, BoxRefiner] = {}
+        #: strings saved with the model and restored by load_model (the service records the refinement
+        #: round a model includes here: see detection/service/journal.py)
+        self.meta: dict[str, str] = {}
         # one kernel product for all classes at inference, rebuilt when any classifier changes
         self._scorer: StackedScorer | None = None
         self._scorer_for: list[Falkon] = []  # the classifiers it was built from (held, compared by identity)
@@ -312,6 +315,7 @@ class OnlineDetector:
             "classes": self.classes,
             "classifiers": {n: c.state_dict() for n, c in self._classifiers.items()},
             "refiners": {n: r.state_dict() for n, r in self._refiners.items()},
+            "meta": dict(self.meta),
         }, path)
 
     def load_model(self, path: str | os.PathLike[str]) -> None:
@@ -332,6 +336,8 @@ class OnlineDetector:
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path} is a corrupted model file: {exc!r}") from exc
         self._classifiers, self._refiners = classifiers, refiners
+        meta = payload.get("meta", {})
+        self.meta = {str(k): str(v) for k, v in meta.items()} if isinstance(meta, dict) else {}
 
     def save_dataset(self, path: str | os.PathLike[str]) -> None:
         """Save the stored frames (proposals, features, labels) atomically."""

@@ -19,6 +19,8 @@ class DetectorServiceConfig:
     autoload: reload the ``last`` model (and dataset, if one was saved) at start.
     autosave_dataset: also save the dataset as ``last`` after each change (150 MB per class in float16:
         off by default; ``save dataset <name>`` saves it on demand).
+    journal: write each accepted refinement annotation to ``<data_dir>/journal/`` (fsync-ed) before it
+        is counted, so a killed detector recovers them at its restart (``journal.py``); off: memory only.
     """
 
     train_frames: int = 150
@@ -30,6 +32,7 @@ class DetectorServiceConfig:
     refine_grace: float = 1.0
     autoload: bool = True
     autosave_dataset: bool = False
+    journal: bool = True
 
     def __post_init__(self) -> None:
         if min(self.train_frames, self.train_timeout, self.train_stride, self.frame_buffer, self.refine_buffer) <= 0:

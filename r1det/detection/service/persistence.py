@@ -6,13 +6,65 @@ Every function here takes the detector unlocked: the caller holds the service's 
 from __future__ import annotations
 
 import logging
+from pathlib import Path
+from typing import Any
 
 from r1det.detection.online.detector import OnlineDetector
+from r1det.detection.service.journal import AnnotationJournal, read_journal
+from r1det.detection.service.refinement import RefinementSession
 from r1det.detection.service.store import ModelStore
 
 log = logging.getLogger(__name__)
 
 LAST = "last"
+#: the key of ``OnlineDetector.meta`` naming the last refinement round (journal) the model includes
+ROUND_KEY = "journal_round"
+
+
+def journal_path(store: ModelStore) -> Path:
+    """The refinement round's annotation journal (one round at a time)."""
+    return store.root / "journal" / "refinement.journal"
+
+
+def new_journal(store: ModelStore) -> AnnotationJournal:
+    return AnnotationJournal(journal_path(store))
+
+
+def recover(detector: OnlineDetector, store: ModelStore, capacity: int) -> tuple[RefinementSession | None,
+                                                                                dict[str, Any]]:
+    """At start-up, after :func:`autoload`: the annotations of a round cut short by a kill, as a session to
+    update the model with (None if there is nothing to recover), and what was found (for ``status``).
+
+    A journal whose round the loaded model already includes (``meta[ROUND_KEY]``: killed after the save,
+    before the journal was removed) is removed; one that is not a journal is renamed ``*.bad`` and reported.
+    """
+    path = journal_path(store)
+    try:
+        contents = read_journal(path)
+    except FileNotFoundError:
+        return None, {}
+    except ValueError as e:
+        bad = path.with_suffix(".bad")
+        path.replace(bad)
+        log.error("%s; kept as %s", e, bad)
+        return None, {"error": f"{e}; kept as {bad}"}
+    info: dict[str, Any] = {"round": contents.round_id, "annotations": len(contents.records),
+                            "torn": contents.torn}
+    if detector.meta.get(ROUND_KEY) == contents.round_id or not contents.records:
+        path.unlink()
+        return None, {**info, "applied": "already" if contents.records else "empty"}
+    session = RefinementSession(capacity, AnnotationJournal.resume(path, contents.round_id), recovered=True)
+    refused = [r.image_seq for r in contents.records
+               if session.annotate(r.image_seq, r.boxes, r.labels, r.image, r.annotator, journal=False)]
+    log.warning("recovered %d annotations of refinement round %s from %s (%d torn, %d refused); updating the "
+                "model with them", len(contents.records), contents.round_id, path, contents.torn, len(refused))
+    return session, {**info, "refused": len(refused), "applied": "now"}
+
+
+def retire_round(session: RefinementSession) -> None:
+    """After a refinement update (the caller saved the model): the round's journal is no longer needed."""
+    if session.journal is not None:
+        session.journal.remove()
 
 
 def autoload(detector: OnlineDetector, store: ModelStore) -> str:
@@ -31,8 +83,12 @@ def autoload(detector: OnlineDetector, store: ModelStore) -> str:
     return ""
 
 
-def autosave(detector: OnlineDetector, store: ModelStore, with_dataset: bool) -> None:
-    """Save the model as ``last`` (and the dataset, if ``with_dataset``) after a change."""
+def autosave(detector: OnlineDetector, store: ModelStore, with_dataset: bool,
+             session: RefinementSession | None = None) -> None:
+    """Save the model as ``last`` (and the dataset, if ``with_dataset``) after a change; after a refinement
+    update (``session``), the model records the round it includes (see :func:`recover`)."""
+    if session is not None and session.journal is not None:
+        detector.meta[ROUND_KEY] = session.journal.round_id
     detector.save_model(store.path("model", LAST))
     store.set_last("model", LAST)
     if with_dataset:

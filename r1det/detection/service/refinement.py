@@ -7,6 +7,7 @@ annotated frames for :meth:`~r1det.detection.online.detector.OnlineDetector.refi
 """
 from __future__ import annotations
 
+import logging
 import threading
 from collections import OrderedDict
 
@@ -15,6 +16,9 @@ import numpy as np
 from r1det.detection.online.dataset import PARTIAL_SOURCE, Frame
 from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.commands import valid_label
+from r1det.detection.service.journal import AnnotationJournal
+
+log = logging.getLogger(__name__)
 
 #: One annotated frame: (image uint8 [H, W, 3], [(label, box float32 [4] xyxy pixels), ...]).
 Sample = tuple[np.ndarray, list[tuple[str, np.ndarray]]]
@@ -24,7 +28,8 @@ BOX_MARGIN_PX = 2.0
 #: Boxes with a side shorter than this (pixels, after clipping) are refused.
 MIN_BOX_SIDE_PX = 2.0
 #: Why an annotation is refused (the status's ``refused`` counts these).
-REFUSALS = ("not_refining", "unknown_frame", "bad_label", "box_outside", "box_too_small", "bad_image")
+REFUSALS = ("not_refining", "unknown_frame", "bad_label", "box_outside", "box_too_small", "bad_image",
+            "not_journalled")
 
 
 def check_annotation(boxes: np.ndarray, labels: list[str], width: int, height: int) -> tuple[np.ndarray, str | None]:
@@ -69,9 +74,13 @@ class RefinementSession:
 
     Args:
         capacity: frames offered kept to pair with late annotations (``refine_buffer``).
+        journal: where each accepted annotation is written (and fsync-ed) before it is acknowledged;
+            None: kept in memory only.
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, journal: AnnotationJournal | None = None, recovered: bool = False) -> None:
+        self.journal = journal
+        self.recovered = recovered  # rebuilt from the journal at start-up
         self._offered = OfferedFrames(capacity)
         self._samples: OrderedDict[int, Sample] = OrderedDict()  # by image seq, in order of first annotation
         self._annotator: dict[int, str] = {}                       # who gave each frame's (last) annotation
@@ -84,10 +93,11 @@ class RefinementSession:
             self._offered.put(seq, image)
 
     def annotate(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None,
-                 annotator: str = "") -> str | None:
+                 annotator: str = "", journal: bool = True) -> str | None:
         """Boxes [K, 4] (xyxy pixels) and K labels for frame ``image_seq`` (its image given, or one offered),
-        given by ``annotator``. None if kept, else why not (one of :data:`REFUSALS`). A frame annotated again
-        replaces its annotation."""
+        given by ``annotator``. None if kept (written to the journal first, unless ``journal`` is False: a
+        recovered one), else why not (one of :data:`REFUSALS`). A frame annotated again replaces its
+        annotation."""
         with self._lock:
             if image is None:
                 image = self._offered.get(image_seq)
@@ -98,6 +108,12 @@ class RefinementSession:
             clipped, refused = check_annotation(boxes, list(labels), image.shape[1], image.shape[0])
             if refused is not None:
                 return refused
+            if self.journal is not None and journal:
+                try:
+                    self.journal.append(image_seq, image, clipped, list(labels), annotator or "unknown")
+                except OSError as e:  # e.g. a full disk: not acknowledged, so the annotator may send it again
+                    log.error("annotation of frame %d not journalled (%s): refused", image_seq, e)
+                    return "not_journalled"
             pairs = [(str(label), b) for b, label in zip(clipped, labels)]
             self._samples[image_seq] = (image, pairs)
             self._annotator[image_seq] = annotator or "unknown"

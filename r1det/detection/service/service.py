@@ -110,8 +110,17 @@ class DetectorService:
         self._lock = threading.Lock()        # states, latest frame, sessions, job
         self._det_lock = threading.Lock()    # the detector
         self._wake = threading.Condition(self._lock)
+        self.recovered: dict[str, Any] = {}  # what start-up found of a round a kill cut short
         if self.config.autoload:
             self.last_error = persistence.autoload(detector, store)
+            self._recover()
+
+    def _recover(self) -> None:
+        """A journal left by a killed round: its annotations update the model now (state refine_update)."""
+        session, self.recovered = persistence.recover(self.detector, self.store, self.config.refine_buffer)
+        if session is not None:
+            self._states.fire("recover")
+            self._job = _Job("refine", refinement=session)
 
     @property
     def state(self) -> str:
@@ -244,13 +253,15 @@ class DetectorService:
                 else:
                     self.detector.retrain()
                 classes = self.detector.classes
-                persistence.autosave(self.detector, self.store, self.config.autosave_dataset)
+                persistence.autosave(self.detector, self.store, self.config.autosave_dataset, job.refinement)
             error = ""
         except (ValueError, RuntimeError, OSError) as e:
             error = f"{job.kind} {label} failed: {e}".replace("  ", " ")
             log.error("%s", error)
             with self._det_lock:
                 classes = self.detector.classes
+        if job.refinement is not None:  # saved, or failed and reported: the journal is done with
+            persistence.retire_round(job.refinement)
         train_s = time.perf_counter() - t0
         with self._lock:
             self._job = None
@@ -267,7 +278,8 @@ class DetectorService:
                 self.rounds += 1
                 by = job.refinement.by_annotator() if job.refinement is not None else {}
                 self.last_refinement = {"round": self.rounds, "images": sum(by.values()), "by": by,
-                                        "human": human_images(by), "error": error, "seconds": round(train_s, 2)}
+                                        "human": human_images(by), "error": error, "seconds": round(train_s, 2),
+                                        "recovered": job.refinement is not None and job.refinement.recovered}
         self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)  # the new class list
 
     # ------------------------------------------------------------------ commands (RPC thread)
@@ -325,7 +337,8 @@ class DetectorService:
                     return refused
                 if was == self._states.state:
                     return "ok already refining"
-                self._refinement = RefinementSession(self.config.refine_buffer)
+                journal = persistence.new_journal(self.store) if self.config.journal else None
+                self._refinement = RefinementSession(self.config.refine_buffer, journal)
                 return "ok refining: frames are offered for annotation"
             session = self._refinement
             n = session.status()["annotated"] if session is not None else 0
@@ -333,6 +346,8 @@ class DetectorService:
                 return refused
             self._refinement = None
             if session is None or not n:
+                if session is not None:
+                    persistence.retire_round(session)
                 return "ok refinement stopped: no annotated frames, the model is unchanged"
             # annotations still in flight (sent before the stop) are taken for refine_grace s, then the update
             self._closing, self._grace_until = session, self.clock() + self.config.refine_grace
@@ -383,7 +398,7 @@ class DetectorService:
                 "refine": {**(r.status() if r is not None else {"offered": 0, "annotated": 0}),
                            "annotations_total": self.annotations, "refused": dict(self.refused),
                            "by": r.by_annotator() if r is not None else {}},
-                "last_refinement": self.last_refinement,
+                "last_refinement": self.last_refinement, "recovered": self.recovered,
                 "learned": [dataclasses.asdict(rec) for rec in self.history],
                 "data_dir": str(self.store.root),
             }

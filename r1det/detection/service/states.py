@@ -23,7 +23,7 @@ REPORTED = ("inference", "train", "refine", "retrain")
 #: The commands of the detector, as triggers of the file (the worker's events are the other triggers).
 COMMANDS = ("train", "forget", "forget_all", "start_refinement", "stop_refinement", "save", "load_model",
             "load_dataset", "list")
-EVENTS = ("collected", "timed_out", "finished")
+EVENTS = ("collected", "timed_out", "finished", "recover")
 
 
 @dataclass(frozen=True)

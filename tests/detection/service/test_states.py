@@ -70,10 +70,13 @@ def test_where_each_command_and_event_leads():
     assert dest[("inference", "load_dataset")] == "retrain" and dest[("refine", "load_dataset")] == "retrain"
     assert dest[("refine", "stop_refinement")] == "refine_update" and dest[("refine", "start_refinement")] == "refine"
     assert dest[("train", "collected")] == "train" and dest[("train", "timed_out")] == "inference"
+    assert dest[("inference", "recover")] == "refine_update"  # a journal found at start-up
+    assert {s for (s, e) in dest if e == "recover"} == {"inference"}
     assert {s for (s, e) in dest if e == "finished"} == {"train", "refine_update", "retrain"}
     assert all(dest[s, "finished"] == "inference" for s in ("train", "refine_update", "retrain"))
     changes = {(s, e): d for (s, e), d in dest.items() if d != s}
     assert set(changes) == {("inference", "train"), ("inference", "start_refinement"), ("inference", "load_dataset"),
+                            ("inference", "recover"),
                             ("refine", "load_dataset"), ("refine", "stop_refinement"), ("train", "timed_out"),
                             ("train", "finished"), ("refine_update", "finished"), ("retrain", "finished")}
 
