@@ -4,8 +4,10 @@ Routes (every one behind the token, see :class:`ServerConfig`):
 
 * ``GET /`` the page (``static/index.html``), ``GET /static/<file>`` its script and style;
 * ``GET /ws`` a websocket that pushes JSON events: ``state`` (on connect: the open requests, the class list,
-  recent speech), ``request`` (a new one), ``withdrawn`` (answered elsewhere, timed out or dropped: ``id``,
-  ``why``), ``classes``, ``speak``, ``command`` (a spoken annotation command: ``command``, ``label``);
+  recent speech, the latest robot status), ``request`` (a new one), ``withdrawn`` (answered elsewhere, timed
+  out or dropped: ``id``, ``why``), ``classes``, ``speak``, ``command`` (a spoken annotation command:
+  ``command``, ``label``), ``status`` (the robot's state and the selector's and tracker's counts, see
+  :mod:`r1det.web.peers`; pushed only when it changed);
 * ``GET /api/requests/<id>/image`` the request's image (PNG, lossless, so the person sees the asked pixels);
 * ``POST /api/answer`` an answer (JSON, see :mod:`r1det.web.queue`), handed to the module's ``on_answer``
   (run on an executor thread, so the module may take its lock); the reply is ``{"ok": true}`` or
@@ -16,8 +18,8 @@ Routes (every one behind the token, see :class:`ServerConfig`):
   frame when it has drawn one, so frames go at the rate the browser takes them and never queue up.
 
 Thread rule: the module calls :meth:`AnnotatorServer.add_request`, :meth:`withdraw`, :meth:`set_frame`,
-:meth:`set_detections`, :meth:`speak` and :meth:`command` from its own threads; each hands its data to the loop with
-``call_soon_threadsafe``, and only the loop touches the server's state.
+:meth:`set_detections`, :meth:`speak`, :meth:`command` and :meth:`set_status` from its own threads; each hands
+its data to the loop with ``call_soon_threadsafe``, and only the loop touches the server's state.
 """
 from __future__ import annotations
 
@@ -125,6 +127,7 @@ class AnnotatorServer:
         self._frame_index = -1  # frames received; the page asks for one newer than the last it drew
         self._frame_jpeg: tuple[int, bytes] | None = None
         self._dets: dict[str, Any] | None = None
+        self._status: dict[str, Any] | None = None  # the robot's, as last polled (None: never)
         self._sockets: set[web.WebSocketResponse] = set()
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="annotator-web", daemon=True)
@@ -203,6 +206,10 @@ class AnnotatorServer:
         """A spoken annotation command (``{"command": "add"}``, ...) for every page to act on."""
         self._call(self._broadcast, {"type": "command", **command})
 
+    def set_status(self, status: dict[str, Any]) -> None:
+        """The robot's status summary (:mod:`r1det.web.peers`): pushed to every page if it changed."""
+        self._call(self._set_status, status)
+
     def _call(self, fn: Callable[..., Any], *args: Any) -> None:
         if self._thread.is_alive() and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(fn, *args)
@@ -237,6 +244,12 @@ class AnnotatorServer:
     def _speak(self, text: str) -> None:
         self._speech.append(text)
         self._broadcast({"type": "speak", "text": text})
+
+    def _set_status(self, status: dict[str, Any]) -> None:
+        if status != self._status:
+            self._status = status
+            self.served["status_changes"] += 1
+            self._broadcast({"type": "status", "status": status})
 
     def _broadcast(self, event: dict[str, Any]) -> None:
         data = json.dumps(event)
@@ -325,7 +338,7 @@ class AnnotatorServer:
         self._sockets.add(ws)
         self.served["websockets"] += 1
         await ws.send_json({"type": "state", "requests": [e["view"] for e in self._requests.values()],
-                            "classes": self._classes, "speech": list(self._speech)})
+                            "classes": self._classes, "speech": list(self._speech), "status": self._status})
         try:
             async for msg in ws:  # the page sends nothing; reading keeps the socket alive until it closes
                 if msg.type == WSMsgType.ERROR:
@@ -335,5 +348,5 @@ class AnnotatorServer:
         return ws
 
     def stats(self) -> dict[str, Any]:
-        """Pages, websockets and frames served; refusals before the queue (token, body size, JSON)."""
+        """Pages, websockets, frames and status changes served; refusals before the queue (token, body size, JSON)."""
         return {"served": dict(self.served), "refused": dict(self.refused), "connected": len(self._sockets)}

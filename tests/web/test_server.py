@@ -3,6 +3,7 @@ frames, answers handed to the module's handler and its status passed back."""
 from __future__ import annotations
 
 import asyncio
+import json
 import shutil
 import ssl
 import subprocess
@@ -114,6 +115,36 @@ def test_a_request_image_is_served_as_png_while_open(server):
     from PIL import Image as PILImage
     assert status == 200 and np.array_equal(np.asarray(PILImage.open(BytesIO(png))), rgb)   # lossless
     assert gone == 404
+
+
+def test_the_robot_status_reaches_every_page_when_it_changed_and_a_new_page_at_once(server):
+    ws_url = server.url.split("?")[0] + "ws"
+    first = {"robot": {"port": "/manager/rpc", "reachable": True, "error": "", "state": "inference", "step": None,
+                       "steps": None, "paused": None},
+             "selector": {"port": "/WSModule/rpc", "reachable": False, "error": "not reachable"}}
+    second = {**first, "selector": {"port": "/WSModule/rpc", "reachable": True, "error": "", "seen": 3, "asked": 1,
+                                    "self_labelled": 2}}
+
+    async def next_event(ws) -> dict:
+        return json.loads(await asyncio.wait_for(ws.receive_str(), 5))
+
+    async def go(http):
+        h = {"X-Token": "secret"}
+        async with http.ws_connect(ws_url, headers=h) as ws:
+            hello = await next_event(ws)
+            server.set_status(first)
+            server.set_status(first)                                 # unchanged: not pushed again
+            server.set_status(second)
+            pushed = [await next_event(ws), await next_event(ws)]
+            async with http.ws_connect(ws_url, headers=h) as late:   # a page opened now gets the latest at once
+                late_hello = await next_event(late)
+        return hello, pushed, late_hello
+
+    hello, pushed, late_hello = fetch(go)
+    assert hello["type"] == "state" and hello["status"] is None    # nothing polled yet
+    assert pushed == [{"type": "status", "status": first}, {"type": "status", "status": second}]
+    assert late_hello["type"] == "state" and late_hello["status"] == second
+    assert server.stats()["served"]["status_changes"] == 2
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command to make a certificate")
