@@ -51,14 +51,20 @@ _VIEWER = (("/r1sim/head/rgbImage:o", "/annotator/view:i"), ("/detection/dets:o"
 def with_annotator(manifest: Manifest, timeout: float = 120.0) -> Manifest:
     """``manifest`` with the web annotator (``/annotator/...``) where the simulated teacher was: the tracker's
     asks go to the page, the page's answers to the tracker, the teacher's ground truth nowhere; the page also
-    gets the head camera, the detections, what the robot says and the spoken annotation commands. A request
-    unanswered in ``timeout`` seconds is dropped and the tracker interrupted (the exploration goes on)."""
+    gets the head camera, the detections, what the robot says and the spoken annotation commands, and its
+    viewer asks the manager, the selector and the tracker of ``manifest`` for the robot's state and their
+    counts. A request unanswered in ``timeout`` seconds is dropped and the tracker interrupted (the
+    exploration goes on)."""
     teacher = [m for m in manifest.modules if m.kind == "teacher"]
     if not teacher:
         raise ValueError(f"manifest {manifest.name}: no teacher module to replace")
     names = {m.name for m in teacher}
-    tracker_rpc = next((m.rpc_port for m in manifest.modules if m.kind == "tracker"), "")
-    annotator = ModuleSpec("annotator", "annotator", {"timeout": timeout, "interrupt_rpc": tracker_rpc})
+
+    def rpc_of(kind: str) -> str:
+        return next((m.rpc_port for m in manifest.modules if m.kind == kind), "")
+    annotator = ModuleSpec("annotator", "annotator", {
+        "timeout": timeout, "interrupt_rpc": rpc_of("tracker"), "manager_rpc": rpc_of("manager"),
+        "selector_rpc": rpc_of("selector"), "tracker_rpc": rpc_of("tracker")})
     modules = tuple(m for m in manifest.modules if m.kind != "teacher") + (annotator,)
 
     def of_teacher(port: str) -> bool:

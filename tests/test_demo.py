@@ -57,7 +57,9 @@ def test_with_annotator_puts_the_web_page_where_the_teacher_was():
     kinds = [m.kind for m in app.modules]
     assert "teacher" not in kinds and kinds.count("annotator") == 1
     annotator = next(m for m in app.modules if m.kind == "annotator")
-    assert annotator.config == {"timeout": 90.0, "interrupt_rpc": "/AnnotationsPropagator/rpc"}
+    assert annotator.config == {"timeout": 90.0, "interrupt_rpc": "/AnnotationsPropagator/rpc",
+                                "manager_rpc": "/manager/rpc", "selector_rpc": "/WSModule/rpc",
+                                "tracker_rpc": "/AnnotationsPropagator/rpc"}
     conns = set(app.connections)
     assert {("/AnnotationsPropagator/ask:o", "/annotator/ask:i"),
             ("/annotator/reply:o", "/AnnotationsPropagator/reply:i"),

@@ -17,6 +17,9 @@ timeouts, the checks on answers) is :mod:`r1det.web.queue`; the web server, on a
 like a port handler. With ``interrupt_rpc`` set (e.g. ``/AnnotationsPropagator/rpc``), a timed-out request
 also makes the module call ``interrupt`` there (from a worker, off the lock) when no other request is open,
 so that the tracker resumes the exploration at once rather than after its own ``human_timeout``.
+With ``manager_rpc``, ``selector_rpc`` or ``tracker_rpc`` set, a worker asks those peers (off the lock) every
+``status_period`` seconds for the robot's state and the selector's and tracker's counts
+(:mod:`r1det.web.peers`) and hands the summary to the server, which pushes it to the pages when it changed.
 """
 from __future__ import annotations
 
@@ -32,6 +35,7 @@ from r1det.config import library_config
 from r1det.detection.service.commands import valid_label
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
+from r1det.web.peers import RPC_TIMEOUT, PeerStatus, PeerStatusConfig
 from r1det.web.queue import AnnotationQueue, QueueConfig, ReplyError
 from r1det.web.server import AnnotatorServer, ServerConfig
 
@@ -52,8 +56,9 @@ def parse_command(words: list[str]) -> dict[str, str] | None:
 
 
 @dataclass(frozen=True)
-class AnnotatorModuleConfig(ModuleConfig, QueueConfig, ServerConfig):
-    """The module's ports, the queue's settings (``timeout`` seconds, ...) and the server's (``host``,
+class AnnotatorModuleConfig(ModuleConfig, PeerStatusConfig, QueueConfig, ServerConfig):
+    """The module's ports, the viewer's peers (``manager_rpc``, ``selector_rpc``, ``tracker_rpc``,
+    ``status_period`` seconds), the queue's settings (``timeout`` seconds, ...) and the server's (``host``,
     ``port``, ``tls_cert``, ``tls_key``, ...).
 
     Attributes:
@@ -84,7 +89,7 @@ class AnnotatorModule(Module):
     commands_in: InPort[Bottle]
     reply_out: OutPort
     cmd_out: OutPort
-    COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served (JSON)",
+    COMMANDS = {"stats": "requests, answers, timeouts, refusals by reason, pages served, peers asked (JSON)",
                 "withdraw <request_id>|all": "take open requests off the pages (the robot no longer needs them)"}
     SETTINGS = ("timeout",)
 
@@ -117,6 +122,11 @@ class AnnotatorModule(Module):
         if self.config.interrupt_rpc:
             self._tracker = self.node.rpc_client(self.config.interrupt_rpc, timeout=5.0)
             self.worker(self._interrupt_step, name="interrupt", idle_wait=0)
+        self.peers = PeerStatus(library_config(PeerStatusConfig, self.config), self._call_peer)
+        self._peer_clients = {port: self.node.rpc_client(port, timeout=RPC_TIMEOUT)
+                              for port, _ in self.peers.config.peers().values()}
+        if self._peer_clients:
+            self.worker(self._status_step, name="status", min_interval=self.config.status_period, idle_wait=0)
         url = self.server.start()
         print(f"annotator: open {url}", flush=True)
         log.info("annotator page at %s (token printed on stdout)", url.split("?")[0])
@@ -189,6 +199,14 @@ class AnnotatorModule(Module):
             log.warning("request %s timed out; interrupt on %s failed: %s", rid, self.config.interrupt_rpc, e)
         return True
 
+    def _call_peer(self, port: str, command: str) -> str:
+        return self._peer_clients[port].call(command)
+
+    def _status_step(self) -> bool:
+        """One round of questions to the peers (off the lock: each may take up to RPC_TIMEOUT s)."""
+        self.server.set_status(self.peers.poll())
+        return True
+
     # ---------------------------------------------------------------- rpc
     def respond(self, words: list[Any]) -> str | None:
         cmd = str(words[0])
@@ -208,7 +226,8 @@ class AnnotatorModule(Module):
 
     def status(self) -> dict[str, Any]:
         return {"url": self.server.url.split("?")[0], "port": self.server.port, "queue": self.queue.stats(),
-                "web": self.server.stats(), "interrupts": self.interrupts, "commands": self.commands}
+                "web": self.server.stats(), "interrupts": self.interrupts, "commands": self.commands,
+                "peers": self.peers.stats()}
 
     def close(self) -> None:
         self.server.stop()
