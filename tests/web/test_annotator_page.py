@@ -1,6 +1,8 @@
 """The annotation page in a real headless Chromium (Debian's /usr/bin/chromium, driven by playwright), against
 the annotator module as a real process on a real router: the test publishes the requests on a port
-connected to ``/annotator/ask:i`` and reads ``/annotator/reply:o``, as the tracker would.
+connected to ``/annotator/ask:i`` and reads ``/annotator/reply:o``, as the tracker would, and serves the RPC
+ports of a fake manager and tracker (``status``, ``stats``, ``interrupt``) that the module's viewer asks; the
+selector's is served only while the viewer's test needs it (before, it is a peer that does not answer).
 
 Why one file of 440 lines: one router, one annotator and one browser serve the whole file (starting them takes
 seconds); every test uses its own request ids and leaves no request open. ``pytest --screenshots docs/img``
@@ -41,6 +43,12 @@ pytestmark = pytest.mark.skipif(not CHROMIUM.exists(),
 W, H = 320, 240
 CLASSES = ["mug", "cup", "ball", "box"]
 TABLET = {"width": 1024, "height": 768}
+#: what the fake peers answer (the shapes of the real manager's status and selector's and tracker's stats)
+MANAGER = {"module": "manager", "state": "weakly_supervised_train", "paused": None,
+           "exploration": {"step": 3, "steps": 12, "name": "table"}, "known": ["mug", "ball"]}
+TRACKER = {"propagating": True, "asks": 9, "answered_by_tracker": 7, "sent_to_human": 2, "human_answers": 1}
+SELECTOR = {"active": True, "seen": 57, "asked": {"no_box": 2, "low_box": 5, "low_score": 2, "total": 9},
+            "self_labelled": 41, "skipped": 7}
 
 
 @dataclass
@@ -57,6 +65,7 @@ class App:
     cmds: InPort[Bottle]
     rpc: RpcClient
     interrupts: list[str]
+    peers: dict[str, dict]                 # what the fake manager and tracker answer ("manager", "tracker")
 
     def request(self, rid: str, boxes, labels, seq: int = 7) -> AnnotationRequest:
         """Publish a request for a W x H frame (a gradient, so the screenshots show something)."""
@@ -84,8 +93,18 @@ def app(tmp_path_factory):
     try:
         with Node("pytest", BusConfig(connect=(endpoint,), namespace="test")) as node:
             interrupts: list[str] = []
-            node.rpc_server("/t/tracker/rpc", lambda line: interrupts.append(line) or "ok withdrew")
-            proc = procs.module("annotator", "interrupt_rpc=/t/tracker/rpc", node=node)
+            peers = {"manager": dict(MANAGER), "tracker": dict(TRACKER)}
+
+            def tracker(line: str) -> str:
+                if line == "stats":
+                    return "ok " + json.dumps(peers["tracker"])
+                interrupts.append(line)
+                return "ok withdrew"
+            node.rpc_server("/t/tracker/rpc", tracker)
+            node.rpc_server("/t/manager/rpc", lambda line: "ok " + json.dumps(peers["manager"]))
+            proc = procs.module("annotator", "interrupt_rpc=/t/tracker/rpc", "manager_rpc=/t/manager/rpc",
+                                "selector_rpc=/t/selector/rpc", "tracker_rpc=/t/tracker/rpc", "status_period=0.2",
+                                node=node)
 
             def printed_url():
                 m = re.search(r"annotator: open (http://127\.0\.0\.1:\d+/\?token=(\S+))", proc.log_path.read_text())
@@ -101,7 +120,7 @@ def app(tmp_path_factory):
             for out in outs.values():
                 wait_until(out.has_readers, what=f"{out.name} connected")
             app = App(node, url, token, replies=replies, cmds=cmds, rpc=node.rpc_client("/annotator/rpc"),
-                      interrupts=interrupts, **outs)
+                      interrupts=interrupts, peers=peers, **outs)
             app.dets.write(Detections(image_seq=1, boxes=[[10, 10, 60, 50]], scores=[0.9], labels=["mug"],
                                       classes=CLASSES, width=W, height=H))
             wait_until(lambda: app.rpc.ask("status")["ports"]["/annotator/dets:i"]["received"] == 1,
@@ -361,8 +380,32 @@ def test_the_live_viewer_shows_the_latest_frame_with_its_detections_and_speech(a
     pixel = page.evaluate("() => Array.from(document.getElementById('frame').getContext('2d')"
                           ".getImageData(40, 100, 1, 1).data)")
     assert pixel[2] > 200 and pixel[0] < 100                           # the box's blue edge, drawn on the page
-    if screenshots:
-        page.screenshot(path=str(screenshots / "annotator-viewer.png"))
+    # the robot's state and counts, as the module's poller read them from the fake peers' RPC ports
+    page.wait_for_selector("#robot-state:text-is('robot: weakly supervised train, exploration step 3/12')")
+    assert page.locator("#robot-state").get_attribute("data-state") == "weakly_supervised_train"
+    page.wait_for_selector('#counts [data-count="tracker.answered"] td.n:text-is("7")')
+    assert page.locator('#counts [data-count="tracker.to_human"] td.n').inner_text() == "2"
+    page.wait_for_selector('#counts [data-count="selector.error"]:has-text("not reachable")')  # nobody serves it
+    assert app.rpc.ask("stats")["peers"]["selector"]["unreachable"] > 0
+    selector = app.node.rpc_server("/t/selector/rpc", lambda line: "ok " + json.dumps(SELECTOR))
+    try:
+        page.wait_for_selector('#counts [data-count="selector.seen"] td.n:text-is("57")')
+        assert [page.locator(f'#counts [data-count="selector.{k}"] td.n').inner_text()
+                for k in ("asked", "self_labelled")] == ["9", "41"]
+        app.peers["manager"] = {**MANAGER, "paused": "no_tracks", "exploration": {"step": 4, "steps": 12}}
+        app.peers["tracker"] = {**TRACKER, "sent_to_human": 3}
+        page.wait_for_selector("#robot-state:text-is('robot: weakly supervised train, exploration step 4/12, "
+                               "paused (no_tracks)')")
+        page.wait_for_selector('#counts [data-count="tracker.to_human"] td.n:text-is("3")')
+        later = open_page(browser, app)                                # a page opened now: the latest at once
+        later.click("#tab-viewer")
+        later.wait_for_selector('#counts [data-count="tracker.to_human"] td.n:text-is("3")')
+        later.context.close()
+        if screenshots:
+            page.screenshot(path=str(screenshots / "annotator-viewer.png"))
+    finally:
+        selector.close()
+        app.peers.update(manager=dict(MANAGER), tracker=dict(TRACKER))
     app.request("l-1", [[20, 30, 100, 110]], ["mug"])                  # a request while the queue is hidden
     page.wait_for_selector("#queue-count:text-is('1')")
     page.click("#tab-queue")

@@ -3,7 +3,7 @@
 // Every coordinate of a box is in image pixels [x1, y1, x2, y2]; the SVG's viewBox is the image, so a
 // pointer position maps to image pixels through the SVG's screen matrix. Edits move box sides by whole
 // pixels (a proposed box left alone is sent back exactly as it came).
-// About 450 lines in one file on purpose: the page has no build step, and one script keeps it that way.
+// About 500 lines in one file on purpose: the page has no build step, and one script keeps it that way.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -35,6 +35,7 @@ function onEvent(ev) {
     setClasses(ev.classes);
     $("speech").replaceChildren();
     ev.speech.forEach(said);
+    showStatus(ev.status);
     if (state.current && !state.requests.some((r) => r.id === state.current.id)) state.current = null;
   } else if (ev.type === "request") {
     state.requests.push(ev.request);
@@ -50,6 +51,8 @@ function onEvent(ev) {
     said(ev.text);
   } else if (ev.type === "command") {
     spoken(ev);
+  } else if (ev.type === "status") {
+    showStatus(ev.status);
   }
   refresh();
 }
@@ -383,6 +386,61 @@ function drawFrame(bitmap, dets) {
     g.fillStyle = "#fff";
     g.fillText(text, x1 + 3, Math.max(14, y1 - 4));
   });
+}
+
+// ---------------------------------------------------------------- the robot's state and counts
+// ev.status: {robot: {state, step, steps, paused}, selector: {seen, asked, self_labelled},
+// tracker: {answered, to_human}}, each with port, reachable and error; a peer not asked is absent.
+const COUNTS = {
+  selector: [["seen", "frames seen"], ["asked", "asked"], ["self_labelled", "self-labelled"]],
+  tracker: [["answered", "answered from its tracks"], ["to_human", "sent to a human"]],
+};
+
+function showStatus(status) {
+  const robot = status ? status.robot : undefined;
+  const line = $("robot-state");
+  line.textContent = robotLine(status, robot);
+  line.className = robot && robot.error ? "bad" : "";
+  line.dataset.state = robot && !robot.error ? robot.state : "";
+  const rows = [];
+  for (const [peer, fields] of Object.entries(COUNTS)) {
+    const p = status ? status[peer] : undefined;
+    if (!p) continue;
+    const head = document.createElement("th");
+    head.colSpan = 2;
+    head.textContent = peer;
+    rows.push(tableRow([head]));
+    if (p.error) rows.push(countRow(peer, "error", p.error, ""));
+    else fields.forEach(([key, label]) => rows.push(countRow(peer, key, label, String(p[key]))));
+  }
+  $("counts").replaceChildren(...rows);
+}
+
+function robotLine(status, robot) {
+  if (!status) return "no status yet";
+  if (!robot) return "robot: not asked (no manager_rpc)";
+  if (robot.error) return `robot: ${robot.error}`;
+  let text = `robot: ${robot.state.replaceAll("_", " ")}`;
+  if (robot.steps) text += `, exploration step ${robot.step}/${robot.steps}`;
+  if (robot.paused) text += `, paused (${robot.paused})`;
+  return text;
+}
+
+function countRow(peer, key, label, value) {
+  const name = document.createElement("td"), n = document.createElement("td");
+  name.textContent = label;
+  n.textContent = value;
+  n.className = "n";
+  if (key === "error") name.className = "bad";
+  const tr = tableRow([name, n]);
+  tr.dataset.count = `${peer}.${key}`;
+  return tr;
+}
+
+function tableRow(cells) {
+  const tr = document.createElement("tr");
+  tr.append(...cells);
+  return tr;
 }
 
 function show(view) {
