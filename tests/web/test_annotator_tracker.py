@@ -7,7 +7,9 @@ A second ask that nobody answers times out on the annotator, which interrupts th
 (``interrupt_rpc``): the exploration resumes without waiting for the tracker's own ``human_timeout``.
 
 Second test: the manager and the annotator as real processes; sentences told to the manager ("let me select
-one object", "it is a ball", "delete it", "annotation completed") edit and submit the page's annotation."""
+one object", "it is a ball", "delete it", "annotation completed") edit and submit the page's annotation.
+
+Both also check the live viewer against the real peers' RPC replies: the tracker's counts, the manager's state."""
 from __future__ import annotations
 
 import re
@@ -41,7 +43,8 @@ def ask(t: int) -> AnnotationRequest:
 
 def test_a_person_on_the_page_answers_the_tracker(procs, node):
     procs.module("tracker", "human_timeout=600", name=NAME, node=node)
-    annotator = procs.module("annotator", f"interrupt_rpc=/{NAME}/rpc", node=node)
+    annotator = procs.module("annotator", f"interrupt_rpc=/{NAME}/rpc", f"tracker_rpc=/{NAME}/rpc",
+                             "status_period=0.2", node=node)
     for src, dst in ((f"/{NAME}/ask:o", "/annotator/ask:i"), ("/annotator/reply:o", f"/{NAME}/reply:i")):
         assert connect(node, src, dst)["ok"], (src, dst)
     frames = node.out_port("/t/frames:o", Image, strict=True)
@@ -87,6 +90,9 @@ def test_a_person_on_the_page_answers_the_tracker(procs, node):
         assert fwd.boxes.tolist() == [[40, 60, 80, 100], [220, 140, 260, 170]] and fwd.labels == ["mug_1", "book_2"]
         assert fwd.image is not None and np.array_equal(fwd.image.data, scene(0))
         assert explore.read(timeout=10).values == ["resume"]
+        # the viewer's counts, read from the real tracker's stats: one ask, sent to a human
+        page.wait_for_selector('#counts [data-count="tracker.to_human"] td.n:text-is("1")', state="attached")
+        assert page.locator('#counts [data-count="tracker.answered"] td.n').text_content() == "0"
 
         # a new object nobody draws: the annotator gives up after 1 s and interrupts the tracker
         annotator_rpc = node.rpc_client("/annotator/rpc")
@@ -118,7 +124,7 @@ def printed_url(proc) -> str:
 
 def test_sentences_to_the_manager_edit_and_submit_the_page(procs, node: Node):
     procs.module("manager", node=node)                                 # alone: annotation needs no peer
-    annotator = procs.module("annotator", node=node)
+    annotator = procs.module("annotator", "manager_rpc=/manager/rpc", "status_period=0.2", node=node)
     assert connect(node, "/manager/annotate:o", "/annotator/cmd:i")["ok"]
     asks = node.out_port("/t/asks:o", AnnotationRequest, strict=True)
     assert connect(node, "/t/asks:o", "/annotator/ask:i")["ok"]
@@ -127,6 +133,9 @@ def test_sentences_to_the_manager_edit_and_submit_the_page(procs, node: Node):
     manager = node.rpc_client("/manager/rpc", timeout=15)
     with sync_playwright() as p:
         browser, page = open_page(p, printed_url(annotator))
+        page.click("#tab-viewer")                                      # the real manager's state, polled
+        page.wait_for_selector("#robot-state[data-state='inference']:text-is('robot: inference')")
+        page.click("#tab-queue")
         req = ask(0)
         req.boxes, req.labels, req.scores = (np.array([[40, 60, 80, 100], [220, 140, 260, 170]], np.float32),
                                              ["mug", "cup"], np.array([0.3, 0.2], np.float32))
