@@ -49,7 +49,8 @@ def test_each_peer_is_asked_its_command_and_summarised():
                    "/AnnotationsPropagator/rpc": "ok " + json.dumps({"answered_by_tracker": 4, "sent_to_human": 1})})
     poller = PeerStatus(PORTS, peers)
     summary = poller.poll()
-    assert peers.calls == [("/manager/rpc", "status"), ("/WSModule/rpc", "stats"), ("/AnnotationsPropagator/rpc", "stats")]
+    assert peers.calls == [("/manager/rpc", "status"), ("/WSModule/rpc", "stats"),
+                           ("/AnnotationsPropagator/rpc", "stats")]
     assert summary == {
         "robot": {"port": "/manager/rpc", "reachable": True, "error": "", "state": "inference", "step": None,
                   "steps": None, "paused": None},
@@ -91,3 +92,11 @@ def test_the_period_must_be_positive():
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="status_period"):
             PeerStatusConfig(status_period=bad)
+
+
+def test_the_annotator_module_refuses_a_bad_period_too():
+    from r1det.modules.annotator import AnnotatorModuleConfig
+
+    with pytest.raises(ValueError, match="status_period"):
+        AnnotatorModuleConfig(status_period=0)
+    assert AnnotatorModuleConfig(tracker_rpc="/t/rpc").tracker_rpc == "/t/rpc"
