@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -156,6 +157,8 @@ class Module:
         return {
             "module": self.kind,
             "name": self.name,
+            "pid": os.getpid(),
+            "started": self.started,  # time.time() at start: a restarted module has a new one
             "uptime_s": round(time.time() - self.started, 3),
             "updates": self.updates,
             "config": config_to_dict(self.config),

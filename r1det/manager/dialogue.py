@@ -65,6 +65,8 @@ PEERS: dict[str, str] = {
     "explorer": "/exploration/rpc",
     "selector": "/WSModule/rpc",
     "tracker": "/AnnotationsPropagator/rpc",
+    "sim": "/sim/rpc",          # watched only (WATCHED)
+    "blobber": "/blobber/rpc",  # watched only
 }
 
 #: "explore the table": (peer, command to start it, command to undo it), in start order; the gaze's ``stop``
@@ -78,6 +80,10 @@ REFINEMENT_START: tuple[tuple[str, str, str], ...] = (
 #: the refinement peers polled while exploring (round robin; the detector is polled every time) and stopped
 #: when the exploration ends, in this order, before the detector's ``stop refinement``
 REFINEMENT_PEERS = ("explorer", "selector", "tracker")
+#: modules whose restart spoils a teaching or an exploration, though the manager does not command them
+#: (the simulator resets its scene, the gaze forgets what it tracked): polled round robin while busy, beside
+#: the detector (and the refinement peers); their absence is not an error, only a new ``started`` is
+WATCHED = ("sim", "blobber", "gaze")
 
 
 class Services(Protocol):
@@ -205,6 +211,8 @@ class Dialogue:
         self._refining = False
         self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
         self._peer_turn = 0
+        self._started: dict[str, float] = {}       # each peer's ``started`` as last polled in this busy state
+        self._restarted: list[str] = []            # peers seen with a new ``started``, not yet acted on
         self._idle_polls = 0                       # polls in a row that found the detector not refining
         self._last_refinement: object = None      # the detector's last_refinement, as last polled
         self._last_error = ""
@@ -244,6 +252,9 @@ class Dialogue:
         if self.state != before:
             self._since = self.clock()
             self._poll_failures = 0
+            if before == "inference":  # a restart while idle spoils nothing: watch from here
+                self._started.clear()
+                self._restarted.clear()
         if quiet and self._reply is None:
             return Reply(True, "")
         return self._say(self._reply or Reply(True, "ok"))
@@ -300,11 +311,16 @@ class Dialogue:
                 self.fire("detector_lost")
             return
         self._poll_failures = 0
+        if self._restarted and self.state != "refinement_update":
+            self.fire("peer_restarted", module=self._restarted.pop(0))
+            return
         if isinstance(info.get("classes"), list):
             self.known = [str(c) for c in info["classes"]]
         if self.state == "supervised_train":
             if info.get("state") == "inference":
                 self.fire("training_finished", last_trained=str(info.get("last_trained") or ""))
+            else:
+                self._poll_peer(WATCHED)
         elif self.state == "weakly_supervised_train":
             self._note_refinement(info)
             # restarted, or stopped by someone else; not one stale reply of before `start refinement`
@@ -323,13 +339,16 @@ class Dialogue:
             self._last_refinement = info["last_refinement"]
         self._last_error = str(info.get("last_error") or "")
 
-    def _poll_peer(self) -> None:
-        """``status`` of the next refinement peer; ``max_poll_failures`` in a row -> ``peer_lost``."""
-        peer = REFINEMENT_PEERS[self._peer_turn % len(REFINEMENT_PEERS)]
+    def _poll_peer(self, peers: tuple[str, ...] = REFINEMENT_PEERS + WATCHED) -> None:
+        """``status`` of the next of ``peers``; for a refinement peer ``max_poll_failures`` in a row ->
+        ``peer_lost`` (a watched one may be absent); a new ``started`` is noted (see :meth:`_status`)."""
+        peer = peers[self._peer_turn % len(peers)]
         self._peer_turn += 1
         try:
             self._status(peer)
         except (ServiceError, ValueError) as e:
+            if peer not in self._peer_failures:
+                return
             self._peer_failures[peer] += 1
             self.warnings.append(f"{peer} status: {e}")
             if self._peer_failures[peer] >= self.config.max_poll_failures:
@@ -402,6 +421,11 @@ class Dialogue:
         info = reply.json()
         if not isinstance(info, dict):
             raise ValueError("status reply is not a JSON object")
+        started = info.get("started")  # the module runtime's start time: another one is a restarted process
+        if isinstance(started, (int, float)) and not isinstance(started, bool):
+            if self._started.setdefault(peer, started) != started and peer not in self._restarted:
+                self._restarted.append(peer)
+            self._started[peer] = started
         return info
 
     def _fresh(self) -> Detections | None:
@@ -498,6 +522,17 @@ class Dialogue:
 
     def finish_on_peer_lost(self, module: str = "", **_) -> None:
         self._finish(self.phrase("peer_lost", module=module))
+
+    def finish_on_peer_restarted(self, module: str = "", **_) -> None:
+        self._finish(self.phrase("peer_restarted", module=module))
+
+    def abandon_training(self, module: str = "", **_) -> None:
+        """A module the teaching needs restarted (killed, crashed): the detector stops collecting, the head
+        goes home, and the robot says why; the object can be taught again."""
+        self._ok("peer_restarted_training", self.training, module=module)
+        self._ask("detector", "cancel", required=False)  # a restarted detector is not learning: refused, fine
+        self._ask("gaze", "home", required=False)
+        self.training = None
 
     def _finish(self, cause: str) -> None:
         """End the exploration (best effort: explorer, selector and tracker stopped), ask the detector for the

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from r1det.manager.dialogue import Dialogue, DialogueConfig, Reply
+from r1det.manager.dialogue import REFINEMENT_PEERS, WATCHED, Dialogue, DialogueConfig, Reply
 from tests.helpers import Clock
 from tests.manager.fakes import RecordingServices
 
@@ -21,6 +21,7 @@ DONE = {"state": "inference", "last_error": "",
         "last_refinement": {"images": 12, "by": {"self": 3, "tracker": 7, "teacher": 1, "human:alice": 1},
                             "refused": 0, "seconds": 4.2}}
 NOT_SURE = "I am not sure about what I see, can you help me?"
+ROUND = len(REFINEMENT_PEERS + WATCHED)  # polls until every peer was asked once
 
 
 class Rig:
@@ -196,12 +197,12 @@ def test_a_peer_dying_mid_refinement_is_said_and_the_update_is_requested(peer):
     r = Rig(max_poll_failures=3)
     d, s = r.d, r.services
     r.explore()
-    r.tick(3)  # all three answer
+    r.tick(ROUND)  # all answer
     s.absent.add(peer)
     s.replies[("detector", "stop refinement")] = "ok updating the model with 12 annotated frames"
-    r.tick(6)  # two rounds: two failures of the dead one in a row
+    r.tick(2 * ROUND)  # two rounds: two failures of the dead one in a row
     assert d.state == "weakly_supervised_train"
-    r.tick(3)
+    r.tick(ROUND)
     assert d.state == "refinement_update"
     assert d.last_reply.text == (f"I lost contact with the {peer}, so I stopped exploring; I keep the 12 annotated "
                                  "images gathered so far and update my model with them")
@@ -277,3 +278,63 @@ def test_refine_events_outside_the_exploration_are_ignored(rig):
     rig.d.on_refine(["finished", 3])
     assert rig.d.state == "inference" and rig.d.take_spoken() == []
     assert rig.d.status()["refine_events"] == {"taken": 0, "ignored": 2, "bad": 0}
+
+
+@pytest.mark.parametrize("peer", ["tracker", "sim", "detector"])
+def test_a_peer_restarted_mid_refinement_is_said_and_the_exploration_stops(peer):
+    """A module killed and restarted by the launcher answers again, but its state is gone: its runtime's
+    ``started`` changed, and the manager stops the exploration safely and says why."""
+    r = Rig()
+    d, s = r.d, r.services
+    for p in REFINEMENT_PEERS + WATCHED:
+        s.statuses[p] = {"started": 100.0}
+    r.explore()
+    s.detector_status = {**REFINING, "started": 100.0}
+    r.tick(ROUND)  # every peer seen once
+    assert d.state == "weakly_supervised_train"
+    s.replies[("detector", "stop refinement")] = "ok updating the model with 4 annotated frames"
+    if peer == "detector":
+        s.detector_status = {**s.detector_status, "started": 250.0}
+    else:
+        s.statuses[peer] = {"started": 250.0}
+    r.tick(ROUND)
+    assert d.state == "refinement_update"
+    assert d.last_reply.text == (f"The {peer} restarted, so I stopped exploring; I keep the 4 annotated images "
+                                 "gathered so far and update my model with them")
+
+
+def test_a_restart_while_idle_is_no_restart_of_the_next_teaching():
+    r = Rig()
+    d, s = r.d, r.services
+    s.statuses["sim"] = {"started": 100.0}
+    s.detector_status = {"state": "train", "started": 100.0}
+    assert d.handle("have a look at this mug").ok
+    r.tick(len(WATCHED))
+    s.detector_status = {"state": "inference", "last_trained": "mug", "classes": ["mug"], "started": 100.0}
+    r.tick()
+    assert d.state == "inference"
+    s.statuses["sim"] = {"started": 300.0}  # restarted while nothing was going on
+    s.detector_status = {"state": "train", "started": 100.0}
+    assert d.handle("have a look at this cup").ok
+    r.tick(2 * len(WATCHED))
+    assert d.state == "supervised_train"
+
+
+@pytest.mark.parametrize("peer", ["sim", "blobber", "gaze", "detector"])
+def test_a_module_restarted_under_a_teaching_stops_it_and_the_robot_says_why(peer):
+    r = Rig()
+    d, s = r.d, r.services
+    for p in WATCHED:
+        s.statuses[p] = {"started": 100.0}
+    s.detector_status = {"state": "train", "started": 100.0}
+    assert d.handle("have a look at this mug").ok and d.state == "supervised_train"
+    r.tick(len(WATCHED))  # every watched module seen once
+    s.calls.clear()
+    if peer == "detector":  # back, with the model it had: not learning
+        s.detector_status = {"state": "inference", "last_trained": "", "started": 200.0}
+    else:
+        s.statuses[peer] = {"started": 200.0}
+    r.tick(len(WATCHED) + 1)
+    assert d.state == "inference" and d.training is None
+    assert d.last_reply.text == f"The {peer} restarted, so I stopped learning the mug"
+    assert ("detector", "cancel") in s.commands() and ("gaze", "home") in s.commands()

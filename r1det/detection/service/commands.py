@@ -13,6 +13,7 @@ from r1det.detection.service.store import check_name
 #: The ``help`` of the detector's commands.
 HELP = {
     "train <label>": "collect frames with the blob's box and learn <label> (replaces it if known)",
+    "cancel": "stop learning: the frames collected so far are dropped, the class is not trained",
     "forget <label>": "forget one class",
     "forget all": "forget every class and the whole dataset",
     "start refinement": "offer each frame for annotation and keep the annotations",
@@ -59,6 +60,8 @@ def parse(words: list[Any]) -> DetectorCommand | str | None:
         if len(w) != 2:
             return "fail usage: forget <label> | forget all"
         return DetectorCommand("forget_all") if w[1] == "all" else DetectorCommand("forget", (w[1],))
+    if head == "cancel":
+        return DetectorCommand("cancel") if len(w) == 1 else "fail usage: cancel (no arguments)"
     if w[:2] in (["start", "refinement"], ["stop", "refinement"]):
         if len(w) == 2:
             return DetectorCommand(f"{w[0]}_refinement")

@@ -292,6 +292,8 @@ class DetectorService:
             return self._cmd_list(*cmd.args)
         if cmd.event == "train":
             return self._cmd_train(*cmd.args)
+        if cmd.event == "cancel":
+            return self._cmd_cancel()
         if cmd.event in ("forget", "forget_all"):
             return self._cmd_forget(cmd.args[0] if cmd.args else "all")
         if cmd.event in ("start_refinement", "stop_refinement"):
@@ -311,6 +313,17 @@ class DetectorService:
             self._teaching = TeachingSession(label, self.config.train_frames, self._buffer, self.config.min_box_px,
                                              self.clock(), stride=self.config.train_stride)
         return f"ok collecting {self.config.train_frames} frames of {label}"
+
+    def _cmd_cancel(self) -> str:
+        with self._lock:
+            teaching = self._teaching
+            if teaching is not None and teaching.collected:  # training already runs: let it finish
+                return f"fail busy: {teaching.label} is being trained; wait until the state is inference"
+            if (refused := self._refused("cancel")) is not None:
+                return refused
+            self._teaching = None
+            self.last_error = f"teaching {teaching.label if teaching else ''} cancelled".replace("  ", " ")
+        return f"ok stopped learning {teaching.label if teaching else ''}".rstrip()
 
     def _cmd_forget(self, label: str) -> str:
         with self._lock:

@@ -22,7 +22,7 @@ from r1det.resources import load_toml
 REPORTED = ("inference", "train", "refine", "retrain")
 #: The commands of the detector, as triggers of the file (the worker's events are the other triggers).
 COMMANDS = ("train", "forget", "forget_all", "start_refinement", "stop_refinement", "save", "load_model",
-            "load_dataset", "list")
+            "load_dataset", "list", "cancel")
 EVENTS = ("collected", "timed_out", "finished", "recover")
 
 

@@ -256,6 +256,10 @@ def test_busy_replies_in_each_state_of_the_running_service(extractor, tmp_path):
     assert svc.command(["forget", "all"]) == "fail busy: learning mug; wait until the state is inference"
     assert svc.command(["load", "model", "last"]) == "fail busy: learning mug; wait until the state is inference"
     # (settings may change in every state: the module runtime's set, tests/modules/test_manager_module.py)
+    assert svc.command(["cancel"]) == "ok stopped learning mug"  # given up (the manager: a peer restarted)
+    assert svc.status()["state"] == "inference" and svc.status()["classes"] == ["red"]
+    assert svc.command(["cancel"]) == "fail I am not learning now"
+    assert svc.command(["train", "mug"]).startswith("ok")
     now[0] = svc.config.train_timeout + 1
     svc.work(timeout=0.01)  # no blob came: the teaching times out
     assert svc.status()["state"] == "inference"

@@ -12,16 +12,17 @@ from r1det.manager import dialogue
 TRAIN = "busy: learning mug; wait until the state is inference"
 UPDATE = "busy: refine in progress; wait until the state is inference"
 RETRAIN = "busy: retrain in progress; wait until the state is inference"
+NOT_LEARNING = "I am not learning now"
 A = None  # allowed
 
 #: state -> the reply (after "fail ") to each command of COMMANDS, or A; "start_refinement" with a class known.
 TABLE = {
-    #                train    forget   forget_all start_r. stop_r.  save     load_m.  load_d.  list
-    "inference":     (A,      A,       A,        A,       "I am not refining now", A, A, A,   A),
-    "train":         (TRAIN,  TRAIN,   TRAIN,    TRAIN,   TRAIN,   TRAIN,   TRAIN,   TRAIN,   A),
-    "refine":        ("refining: stop refinement first", A, A, A, A, A,     A,       A,       A),
-    "refine_update": (UPDATE, UPDATE,  UPDATE,   UPDATE,  UPDATE,  UPDATE,  UPDATE,  UPDATE,  A),
-    "retrain":       (RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, A),
+    #                train    forget   forget_all start_r. stop_r.  save     load_m.  load_d.  list  cancel
+    "inference":     (A,      A,       A,        A,       "I am not refining now", A, A, A,   A,    NOT_LEARNING),
+    "train":         (TRAIN,  TRAIN,   TRAIN,    TRAIN,   TRAIN,   TRAIN,   TRAIN,   TRAIN,   A,    A),
+    "refine":        ("refining: stop refinement first", A, A, A, A, A,     A,       A,       A,    NOT_LEARNING),
+    "refine_update": (UPDATE, UPDATE,  UPDATE,   UPDATE,  UPDATE,  UPDATE,  UPDATE,  UPDATE,  A,    UPDATE),
+    "retrain":       (RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, RETRAIN, A,    RETRAIN),
 }
 #: How each state is reached from ``inference``: events fired in order.
 PATH = {
@@ -76,7 +77,7 @@ def test_where_each_command_and_event_leads():
     assert all(dest[s, "finished"] == "inference" for s in ("train", "refine_update", "retrain"))
     changes = {(s, e): d for (s, e), d in dest.items() if d != s}
     assert set(changes) == {("inference", "train"), ("inference", "start_refinement"), ("inference", "load_dataset"),
-                            ("inference", "recover"),
+                            ("inference", "recover"), ("train", "cancel"),
                             ("refine", "load_dataset"), ("refine", "stop_refinement"), ("train", "timed_out"),
                             ("train", "finished"), ("refine_update", "finished"), ("retrain", "finished")}
 
