@@ -211,8 +211,8 @@ class Dialogue:
         self._refining = False
         self._peer_failures = dict.fromkeys(REFINEMENT_PEERS, 0)
         self._peer_turn = 0
-        self._started: dict[str, float] = {}       # each peer's ``started`` as last polled in this busy state
-        self._restarted: list[str] = []            # peers seen with a new ``started``, not yet acted on
+        self._busy_since = float("inf")            # clock() when the teaching or exploration began
+        self._restarted: list[str] = []            # peers started since then (restarted), not yet acted on
         self._idle_polls = 0                       # polls in a row that found the detector not refining
         self._last_refinement: object = None      # the detector's last_refinement, as last polled
         self._last_error = ""
@@ -253,7 +253,7 @@ class Dialogue:
             self._since = self.clock()
             self._poll_failures = 0
             if before == "inference":  # a restart while idle spoils nothing: watch from here
-                self._started.clear()
+                self._busy_since = self.clock()
                 self._restarted.clear()
         if quiet and self._reply is None:
             return Reply(True, "")
@@ -421,11 +421,12 @@ class Dialogue:
         info = reply.json()
         if not isinstance(info, dict):
             raise ValueError("status reply is not a JSON object")
-        started = info.get("started")  # the module runtime's start time: another one is a restarted process
-        if isinstance(started, (int, float)) and not isinstance(started, bool):
-            if self._started.setdefault(peer, started) != started and peer not in self._restarted:
-                self._restarted.append(peer)
-            self._started[peer] = started
+        # the module runtime's start (time.time() of its process): later than the teaching's or exploration's
+        # start, it was restarted meanwhile (the modules and the manager share a clock: one machine, or NTP)
+        started = info.get("started")
+        if isinstance(started, (int, float)) and not isinstance(started, bool) and started > self._busy_since \
+                and peer not in self._restarted:
+            self._restarted.append(peer)
         return info
 
     def _fresh(self) -> Detections | None:

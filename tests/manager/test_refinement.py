@@ -287,16 +287,16 @@ def test_a_peer_restarted_mid_refinement_is_said_and_the_exploration_stops(peer)
     r = Rig()
     d, s = r.d, r.services
     for p in REFINEMENT_PEERS + WATCHED:
-        s.statuses[p] = {"started": 100.0}
+        s.statuses[p] = {"started": 100.0}  # started before the exploration
     r.explore()
     s.detector_status = {**REFINING, "started": 100.0}
-    r.tick(ROUND)  # every peer seen once
+    r.tick(ROUND)
     assert d.state == "weakly_supervised_train"
     s.replies[("detector", "stop refinement")] = "ok updating the model with 4 annotated frames"
     if peer == "detector":
-        s.detector_status = {**s.detector_status, "started": 250.0}
+        s.detector_status = {**s.detector_status, "started": r.clock.t}
     else:
-        s.statuses[peer] = {"started": 250.0}
+        s.statuses[peer] = {"started": r.clock.t}
     r.tick(ROUND)
     assert d.state == "refinement_update"
     assert d.last_reply.text == (f"The {peer} restarted, so I stopped exploring; I keep the 4 annotated images "
@@ -313,7 +313,7 @@ def test_a_restart_while_idle_is_no_restart_of_the_next_teaching():
     s.detector_status = {"state": "inference", "last_trained": "mug", "classes": ["mug"], "started": 100.0}
     r.tick()
     assert d.state == "inference"
-    s.statuses["sim"] = {"started": 300.0}  # restarted while nothing was going on
+    s.statuses["sim"] = {"started": r.clock.t}  # restarted while nothing was going on
     s.detector_status = {"state": "train", "started": 100.0}
     assert d.handle("have a look at this cup").ok
     r.tick(2 * len(WATCHED))
@@ -328,12 +328,12 @@ def test_a_module_restarted_under_a_teaching_stops_it_and_the_robot_says_why(pee
         s.statuses[p] = {"started": 100.0}
     s.detector_status = {"state": "train", "started": 100.0}
     assert d.handle("have a look at this mug").ok and d.state == "supervised_train"
-    r.tick(len(WATCHED))  # every watched module seen once
     s.calls.clear()
+    # killed before any poll of the teaching, back at once: still seen as restarted
     if peer == "detector":  # back, with the model it had: not learning
-        s.detector_status = {"state": "inference", "last_trained": "", "started": 200.0}
+        s.detector_status = {"state": "inference", "last_trained": "", "started": r.clock.t + 0.1}
     else:
-        s.statuses[peer] = {"started": 200.0}
+        s.statuses[peer] = {"started": r.clock.t + 0.1}
     r.tick(len(WATCHED) + 1)
     assert d.state == "inference" and d.training is None
     assert d.last_reply.text == f"The {peer} restarted, so I stopped learning the mug"

@@ -1,0 +1,172 @@
+"""Modules killed with SIGKILL while the demo application teaches and explores (issue 14, "killed modules"):
+the launcher restarts each and remakes its connections, the manager says what happened and returns to a safe
+state, the others keep running, and nothing the detector acknowledged is lost.
+
+- During a teaching: the refinement modules (explorer, selector, tracker, teacher), which a teaching does not
+  use, are killed at once: the teaching goes on and the object is learned. Then the simulator is killed under
+  the next teaching (its scene is gone when it comes back): the robot says "The sim restarted, so I stopped
+  learning the ..." and the detector's collection is cancelled; then the detector: "I lost contact with the
+  detector, so I stopped", and the restarted detector has the classes of its last saved model.
+- During an exploration: the blobber, then the tracker are killed, each in its own exploration: the robot
+  says which module restarted, stops exploring and updates its model with what was gathered. Then the
+  detector, mid-round: every annotation it acknowledged (``annotations_total`` before the kill) is in its
+  journal, and the restarted detector updates its model with them (``recovered``).
+
+The manager itself is not killed here: a restarted manager starts in inference and does not yet stop an
+exploration its predecessor started (docs/reliability.md)."""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import pytest
+
+from r1det.bus import Bottle
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
+from tests.helpers import wait_until
+
+TRAIN_FRAMES = 60
+GROUP = 0
+SPLIT = 0.5  # as tests/e2e/test_refinement_phase.py: views asked and self-labelled in every run
+#: Seconds for a killed module to be back (the launcher's restart: a Python process, torch for the detector)
+RESTART_BUDGET = 180.0
+EXPLORE_BUDGET = 600.0
+
+
+@pytest.fixture
+def app(bus, tmp_path, monkeypatch):
+    yield from launch_demo(bus, tmp_path, monkeypatch,
+                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
+                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET},
+                           WSModule={"th_low": SPLIT, "th_high": SPLIT})
+
+
+class Watcher:
+    """The launcher's watch loop (``r1det run`` runs it on its main thread) on a thread of the test."""
+
+    def __init__(self, launcher) -> None:
+        self.launcher = launcher
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.3):
+            self.launcher.watch_once()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+
+
+def kill(app, name: str) -> int:
+    """SIGKILL module ``name``; returns the restart count it will have once back."""
+    child = next(c for c in app.children if c.spec.name == name)
+    expected = child.restarts + 1
+    child.proc.send_signal(signal.SIGKILL)
+    return expected
+
+
+def back(app, name: str, restarts: int) -> None:
+    child = next(c for c in app.children if c.spec.name == name)
+    wait_until(lambda: child.restarts == restarts and child.state == "running", RESTART_BUDGET, 0.3,
+               what=f"{name} restarted by the launcher")
+
+
+def said(port) -> list[str]:
+    out = []
+    while (m := port.read(timeout=0)) is not None:
+        out.append(" ".join(str(v) for v in m.values))
+    return out
+
+
+def hear(port, heard: list[str], text: str, budget: float) -> None:
+    wait_until(lambda: (heard.extend(said(port)), any(text in s for s in heard))[1], budget, 0.2,
+               what=f"the robot saying {text!r} (said: {heard})")
+
+
+@hang_guard(objects=4, waits=6 * RESTART_BUDGET + 3 * EXPLORE_BUDGET + 3 * FLOW_BUDGET)
+def test_killed_modules_are_restarted_and_the_robot_stops_safely(app, node):
+    watcher = Watcher(app)
+    try:
+        run(app, node)
+    finally:
+        watcher.close()
+
+
+def run(app, node) -> None:
+    sim = node.rpc_client("/sim/rpc", timeout=30)
+    manager = node.rpc_client("/manager/rpc", timeout=30)
+    detector = node.rpc_client("/detection/rpc", timeout=30)
+    speak = node.in_port("/t/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
+    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
+    first, second = [words[0] for words in catalog if words[2:] == ["test", str(GROUP)]][:2]
+    wait_until(lambda: manager.call("what is this") == "ok I don't know", FLOW_BUDGET, 0.5,
+               what="detections reach the manager")
+
+    def teach(obj: str, seed: int) -> None:
+        assert sim.call(f"scene handheld {obj} mixed {seed}").startswith("ok")
+        time.sleep(0.5)  # the gaze finds the blob
+        assert manager.call(f"have a look at this {obj.replace('_', ' ')}").startswith("ok")
+        wait_until(lambda: status(detector)["collecting"] is not None, FLOW_BUDGET, 0.2, what=f"collecting {obj}")
+
+    # the refinement modules die during a teaching that does not need them: it goes on
+    teach(first, 0)
+    refinement = ("exploration", "WSModule", "AnnotationsPropagator", "teacher")
+    restarts = {name: kill(app, name) for name in refinement}
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {first}")
+    assert status(manager)["last_reply"] == f"ok Excellent, now I know the {first.replace('_', ' ')}"
+    for name, n in restarts.items():
+        back(app, name, n)
+
+    heard: list[str] = said(speak)
+    # the simulator dies under a teaching: its scene is gone, so the teaching is given up
+    teach(second, 1)
+    back(app, "sim", kill(app, "sim"))
+    hear(speak, heard, f"The sim restarted, so I stopped learning the {second.replace('_', ' ')}", 30)
+    wait_until(lambda: status(detector)["state"] == "inference" and status(manager)["state"] == "inference", 30,
+               0.2, what="detector and manager back in inference")
+    assert status(detector)["classes"] == [first]
+
+    # the detector dies under a teaching: the manager loses it at once; it comes back with its last model
+    teach(second, 1)
+    n = kill(app, "detection")
+    hear(speak, heard, "I lost contact with the detector, so I stopped", 30)
+    assert status(manager)["state"] == "inference"
+    back(app, "detection", n)
+    assert status(detector)["classes"] == [first]
+    teach(second, 1)
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {second}")
+    assert status(detector)["classes"] == [first, second]
+
+    # an exploration each: a module dies mid-round, the robot says which and updates with what it gathered
+    assert sim.call(f"scene table {GROUP} A").startswith("ok")
+    for name, spoken_name in (("blobber", "blobber"), ("AnnotationsPropagator", "tracker")):
+        before = status(detector)["last_refinement"]
+        assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
+        wait_until(lambda: status(detector)["refine"]["annotations_total"] > 0, EXPLORE_BUDGET, 0.2,
+                   what="annotations reaching the detector")
+        back(app, name, kill(app, name))
+        hear(speak, heard, f"The {spoken_name} restarted, so I stopped exploring", 60)
+        wait_until(lambda: status(manager)["state"] == "inference", EXPLORE_BUDGET, 0.5, what="the update")
+        last = status(detector)["last_refinement"]
+        assert last != before and last["images"] > 0 and not last["error"], last
+        hear(speak, heard, f"I updated my model with {last['images']} new images", 10)
+
+    # the detector dies mid-round: what it acknowledged was journalled, and the restarted one applies it
+    assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
+    wait_until(lambda: status(detector)["refine"]["annotations_total"] >= 5, EXPLORE_BUDGET, 0.1,
+               what="5 annotations acknowledged")
+    acknowledged = status(detector)["refine"]["annotations_total"]  # more may be acknowledged until the kill
+    n = kill(app, "detection")
+    hear(speak, heard, "I lost contact with the detector, so I stopped", 30)
+    back(app, "detection", n)
+    st = wait_until(lambda: (s := status(detector))["state"] == "inference" and s, RESTART_BUDGET, 0.5,
+                    what="the recovered annotations applied")
+    assert st["recovered"]["applied"] == "now" and st["recovered"]["torn"] == 0, st["recovered"]
+    assert st["recovered"]["annotations"] >= 5 and st["recovered"]["annotations"] >= acknowledged, st["recovered"]
+    assert st["last_refinement"]["recovered"] is True and not st["last_refinement"]["error"], st["last_refinement"]
+    assert status(manager)["state"] == "inference"
+    assert all(c.state == "running" for c in app.children), app.status_table()
+
