@@ -143,10 +143,10 @@ def run(app, node) -> None:
     # an exploration each: a module dies mid-round, the robot says which and updates with what it gathered
     assert sim.call(f"scene table {GROUP} A").startswith("ok")
     for name, spoken_name in (("blobber", "blobber"), ("AnnotationsPropagator", "tracker")):
-        before = status(detector)["last_refinement"]
+        before, total = status(detector)["last_refinement"], status(detector)["refine"]["annotations_total"]
         assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
-        wait_until(lambda: status(detector)["refine"]["annotations_total"] > 0, EXPLORE_BUDGET, 0.2,
-                   what="annotations reaching the detector")
+        wait_until(lambda: status(detector)["refine"]["annotations_total"] > total, EXPLORE_BUDGET, 0.2,
+                   what="annotations of this round reaching the detector")
         back(app, name, kill(app, name))
         hear(speak, heard, f"The {spoken_name} restarted, so I stopped exploring", 60)
         wait_until(lambda: status(manager)["state"] == "inference", EXPLORE_BUDGET, 0.5, what="the update")
@@ -155,10 +155,11 @@ def run(app, node) -> None:
         hear(speak, heard, f"I updated my model with {last['images']} new images", 10)
 
     # the detector dies mid-round: what it acknowledged was journalled, and the restarted one applies it
+    total = status(detector)["refine"]["annotations_total"]
     assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
-    wait_until(lambda: status(detector)["refine"]["annotations_total"] >= 5, EXPLORE_BUDGET, 0.1,
-               what="5 annotations acknowledged")
-    acknowledged = status(detector)["refine"]["annotations_total"]  # more may be acknowledged until the kill
+    wait_until(lambda: status(detector)["refine"]["annotations_total"] >= total + 5, EXPLORE_BUDGET, 0.1,
+               what="5 annotations of this round acknowledged")
+    acknowledged = status(detector)["refine"]["annotations_total"] - total  # more may come until the kill
     n = kill(app, "detection")
     hear(speak, heard, "I lost contact with the detector, so I stopped", 30)
     back(app, "detection", n)
