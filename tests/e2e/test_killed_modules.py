@@ -145,7 +145,7 @@ def run(app, node) -> None:
     for name, spoken_name in (("blobber", "blobber"), ("AnnotationsPropagator", "tracker")):
         before, total = status(detector)["last_refinement"], status(detector)["refine"]["annotations_total"]
         assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
-        wait_until(lambda: status(detector)["refine"]["annotations_total"] > total, EXPLORE_BUDGET, 0.2,
+        wait_until(lambda t=total: status(detector)["refine"]["annotations_total"] > t, EXPLORE_BUDGET, 0.2,
                    what="annotations of this round reaching the detector")
         back(app, name, kill(app, name))
         hear(speak, heard, f"The {spoken_name} restarted, so I stopped exploring", 60)
