@@ -6,10 +6,13 @@ The helpers these fixtures use, and that tests import, are in ``tests/helpers.py
 """
 from __future__ import annotations
 
+import os
+import tempfile
+
 import pytest
 
 from r1det.bus import BusConfig, Node
-from tests.helpers import Processes, connectable, free_port, wait_until
+from tests.helpers import Processes, connectable, dev_full_mkstemp, free_port, wait_until
 
 
 def pytest_addoption(parser):
@@ -46,3 +49,12 @@ def procs(router, tmp_path):
     p = Processes(router, tmp_path)
     yield p
     p.stop_all()
+
+
+@pytest.fixture
+def full_disk(monkeypatch):
+    """While it lasts, saving a file named ``full.pt`` (``full.json``, ...) with r1det's atomic writes fails
+    with a real ENOSPC (see :func:`tests.helpers.dev_full_mkstemp`)."""
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    monkeypatch.setattr(tempfile, "mkstemp", dev_full_mkstemp(tempfile.mkstemp))

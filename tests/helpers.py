@@ -158,6 +158,33 @@ def bus_file(path: Path, **settings: object) -> str:
     return str(path)
 
 
+# ---------------------------------------------------------------- faults
+def dev_full_mkstemp(real: Callable[..., tuple[int, str]], stem: str = "full") -> Callable[..., tuple[int, str]]:
+    """A ``tempfile.mkstemp`` for :func:`r1det.detection.serialization.atomic_write` under which saving a file
+    named ``<stem>.pt`` (or ``<stem>.json``, ...) hits a full disk: its temporary file is created (so its removal
+    can be checked) but written through ``/dev/full``, where every write fails with a real ENOSPC. Other
+    files are saved normally. Install it with ``monkeypatch.setattr(tempfile, "mkstemp", ...)`` or, in a
+    child process, :data:`FULL_DISK_PROCESS`."""
+    def mkstemp(suffix=None, prefix=None, dir=None, text=False):
+        fd, name = real(suffix=suffix, prefix=prefix, dir=dir, text=text)
+        if prefix is not None and prefix.startswith(f".{stem}."):
+            os.close(fd)
+            fd = os.open("/dev/full", os.O_WRONLY)
+        return fd, name
+    return mkstemp
+
+
+#: ``python -c FULL_DISK_PROCESS ARGV...`` is ``r1det ARGV...`` where saving ``full.pt`` fills the disk
+FULL_DISK_PROCESS = """
+import sys, tempfile
+sys.path.insert(0, %r)
+from tests.helpers import dev_full_mkstemp
+tempfile.mkstemp = dev_full_mkstemp(tempfile.mkstemp)
+from r1det.cli import main
+sys.exit(main(sys.argv[1:]))
+""" % (str(ROOT),)  # noqa: UP031 - the template is Python code
+
+
 # ---------------------------------------------------------------- test inputs
 def make_frames(folder: Path, n: int = 6) -> Path:
     """A camera folder (``r1det module camera --set source=FOLDER``): RGB frames uint8 [240, 320, 3] of

@@ -9,7 +9,6 @@ statistics and recall measured before saving are those of the shipped model.
 from __future__ import annotations
 
 import io
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,8 @@ import torch
 
 from r1det.detection.offline.feature_stats import PretrainNormalizer
 from r1det.detection.offline.stage import OfflineStage, OfflineStageConfig
-from r1det.detection.serialization import atomic_write_bytes
+from r1det.detection.serialization import atomic_write_bytes, read_torch
+from r1det.files import FileError, short
 
 FORMAT = "r1det-offline-stage"
 FORMAT_VERSION = 1
@@ -62,22 +62,30 @@ def save_stage(path: Path, stage: OfflineStage, normalizer: PretrainNormalizer, 
 
 
 def load_stage(path: Path) -> LoadedStage:
-    """Load a file written by :func:`save_stage` (parameters back in float32, eval mode)."""
+    """Load a file written by :func:`save_stage` (parameters back in float32, eval mode).
+
+    Raises:
+        FileNotFoundError if missing; :class:`~r1det.files.FileError` (a ValueError) naming the file if it is
+        empty, truncated, garbled, of another kind or version, or holds parameters that do not fit.
+    """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"off-line stage weights not found at {path}; run `r1det pretrain` to create them")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, AttributeError, TypeError) as exc:
-        raise ValueError(f"{path} is not an r1det off-line stage file (unreadable: {exc})") from exc
+    payload = read_torch(path, "r1det off-line stage weights")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not an r1det off-line stage file (expected format {FORMAT!r})")
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise FileError(path, f"not an r1det off-line stage weights file (format {found!r}, expected {FORMAT!r})")
     if payload.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path} has format version {payload.get('format_version')}, expected {FORMAT_VERSION}")
-    stage = OfflineStage(payload["classes"], OfflineStageConfig.from_dict(payload["config"]))
-    state = {k: (v.float() if v.is_floating_point() else v) for k, v in payload["state_dict"].items()}
-    stage.load_state_dict(state, strict=True)
+        raise FileError(path, f"off-line stage format version {payload.get('format_version')!r}, "
+                              f"expected {FORMAT_VERSION}")
+    try:
+        stage = OfflineStage(payload["classes"], OfflineStageConfig.from_dict(payload["config"]))
+        state = {k: (v.float() if v.is_floating_point() else v) for k, v in payload["state_dict"].items()}
+        stage.load_state_dict(state, strict=True)
+        norm = payload["normalizer"]
+        normalizer = PretrainNormalizer.from_stats(norm["mu"], float(norm["mean_norm"]))
+        metadata = dict(payload.get("metadata", {}))
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        raise FileError(path, f"damaged off-line stage weights file ({type(exc).__name__}: {short(exc)})") from None
     stage.eval()
-    norm = payload["normalizer"]
-    return LoadedStage(stage, PretrainNormalizer.from_stats(norm["mu"], float(norm["mean_norm"])),
-                       dict(payload.get("metadata", {})))
+    return LoadedStage(stage, normalizer, metadata)

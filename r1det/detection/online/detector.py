@@ -31,6 +31,7 @@ from r1det.detection.online.minibootstrap import Minibootstrap
 from r1det.detection.online.stacked_scorer import StackedScorer
 from r1det.detection.precision import resolve_dtype
 from r1det.detection.serialization import atomic_save, load_checked
+from r1det.files import FileError, short
 
 __all__ = ["DetectionResult", "ClassReport", "OnlineDetector", "MODEL_VERSION", "DATASET_VERSION"]
 
@@ -329,8 +330,8 @@ class OnlineDetector:
                 if clf.centres_.shape[1] != self.feature_dim or ref.weights.shape[0] != self.feature_dim + 1:  # type: ignore[union-attr]
                     raise ValueError(f"class {n!r} has the wrong feature dimension")
                 classifiers[n], refiners[n] = clf, ref
-        except (KeyError, TypeError) as exc:
-            raise ValueError(f"{path} is a corrupted model file: {exc!r}") from exc
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, RuntimeError) as exc:
+            raise FileError(path, f"corrupted model file ({type(exc).__name__}: {short(exc)})") from exc
         self._classifiers, self._refiners = classifiers, refiners
 
     def save_dataset(self, path: str | os.PathLike[str]) -> None:
@@ -342,15 +343,16 @@ class OnlineDetector:
         payload = load_checked(path, _DATASET_KIND, DATASET_VERSION)
         self._check_feature_dim(payload, path)
         dataset = DetectionDataset(self.feature_dim)
-        dataset.load_state_dict(payload)
+        try:
+            dataset.load_state_dict(payload)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, RuntimeError) as exc:
+            raise FileError(path, f"corrupted dataset file ({type(exc).__name__}: {short(exc)})") from exc
         self.dataset = dataset
 
     def _check_feature_dim(self, payload: dict[str, object], path: str | os.PathLike[str]) -> None:
         if payload.get("feature_dim") != self.feature_dim:
-            raise ValueError(
-                f"{path} holds features of dimension {payload.get('feature_dim')!r}, "
-                f"but the extractor gives {self.feature_dim}"
-            )
+            raise FileError(path, f"holds features of dimension {payload.get('feature_dim')!r}, "
+                                  f"but the extractor gives {self.feature_dim}")
 
 
 def _accepts_keyword(fn: Any, name: str) -> bool:

@@ -176,12 +176,21 @@ def test_load_errors(detector, extractor, tmp_path):
     with pytest.raises(FileNotFoundError):
         other.load_model(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a torch file at all")
-    with pytest.raises(ValueError, match="corrupted"):
+    with pytest.raises(ValueError, match="junk.pt: not an r1det-model file: not a torch archive"):
         other.load_model(tmp_path / "junk.pt")
     data = path.read_bytes()
     (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match="corrupted"):
+    with pytest.raises(ValueError, match="cut.pt: damaged r1det-model file .* truncated"):
         other.load_model(tmp_path / "cut.pt")
+    payload = torch.load(path, weights_only=True)
+    del payload["refiners"]["red"]
+    torch.save(payload, tmp_path / "part.pt")  # a well-formed file missing a class's refiner
+    with pytest.raises(ValueError, match=r"part.pt: corrupted model file \(KeyError: 'red'\)"):
+        other.load_model(tmp_path / "part.pt")
+    torch.save({"format": "r1det-dataset", "version": 1, "feature_dim": 72, "frames": [{"proposals": 1}]},
+               tmp_path / "bad_ds.pt")
+    with pytest.raises(ValueError, match=r"bad_ds.pt: corrupted dataset file \(ValueError: invalid frame"):
+        other.load_dataset(tmp_path / "bad_ds.pt")
     payload = torch.load(path, weights_only=True)
     torch.save({**payload, "version": 99}, tmp_path / "v99.pt")
     with pytest.raises(ValueError, match="version 99"):
