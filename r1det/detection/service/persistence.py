@@ -2,6 +2,14 @@
 and ``save`` / ``load`` of named models and datasets in the :class:`~r1det.detection.service.store.ModelStore`.
 
 Every function here takes the detector unlocked: the caller holds the service's detector lock.
+
+A damaged file never stops the detector: at start, a ``last.json``, ``last`` model or dataset that cannot
+be read is logged (a warning naming the file and what is wrong, also the status's ``last_error``) and the
+detector starts without it (the model and the dataset are reloaded independently, so a damaged dataset
+does not lose a good model); it does not crash-loop under a launcher that restarts it. The next save
+replaces the damaged file. ``load`` of a damaged file replies ``fail <file>: <what is wrong>`` and keeps
+the model (or dataset) the detector had; ``save`` on a full disk replies ``fail ... No space left on
+device: '<file>'`` and the previous file stays as it was.
 """
 from __future__ import annotations
 
@@ -16,19 +24,29 @@ LAST = "last"
 
 
 def autoload(detector: OnlineDetector, store: ModelStore) -> str:
-    """Reload the last saved dataset and model; returns "" or why it could not."""
-    last = store.last()
+    """Reload the last saved dataset and model; returns "" or why one could not be (also logged)."""
+    for stale in store.remove_stale_temporaries():
+        log.info("removed %s, left by a save that did not finish", stale)
     try:
-        if "dataset" in last:
-            detector.load_dataset(store.path("dataset", last["dataset"]))
-        if "model" in last:
-            detector.load_model(store.path("model", last["model"]))
-            log.info("reloaded model %s: %s", last["model"], detector.classes)
-    except (ValueError, FileNotFoundError) as e:
-        error = f"could not reload the last model: {e}"
+        last = store.last()
+    except ValueError as e:
+        error = f"could not reload the last model: {e}; starting without a model"
         log.warning("%s", error)
         return error
-    return ""
+    errors = []
+    for kind in ("dataset", "model"):
+        if kind not in last:
+            continue
+        try:
+            path = store.path(kind, last[kind])
+            (detector.load_dataset if kind == "dataset" else detector.load_model)(path)
+        except (ValueError, OSError) as e:
+            errors.append(f"could not reload the last {kind}: {e}; starting without it")
+            log.warning("%s", errors[-1])
+        else:
+            log.info("reloaded %s %s: %s", kind, last[kind],
+                     detector.classes if kind == "model" else f"{len(detector.dataset)} frames")
+    return "; ".join(errors)
 
 
 def autosave(detector: OnlineDetector, store: ModelStore, with_dataset: bool) -> None:
@@ -41,15 +59,15 @@ def autosave(detector: OnlineDetector, store: ModelStore, with_dataset: bool) ->
 
 
 def save(detector: OnlineDetector, store: ModelStore, kind: str, name: str) -> str:
-    """``save model|dataset <name>``: the reply."""
+    """``save model|dataset <name>``: the reply (a failed write, e.g. a full disk, keeps the previous file)."""
     try:
         path = store.path(kind, name)
         (detector.save_model if kind == "model" else detector.save_dataset)(path)
         store.set_last(kind, name)
-    except FileNotFoundError:
-        return f"fail no {kind} named {name!r}; saved: {', '.join(store.names(kind)) or 'none'}"
     except ValueError as e:
         return f"fail {e}"
+    except OSError as e:
+        return f"fail could not save {kind} {name}: {e}"
     return f"ok saved {kind} {name} ({path})"
 
 
@@ -65,7 +83,7 @@ def load(detector: OnlineDetector, store: ModelStore, kind: str, name: str) -> s
             detector.load_dataset(path)
     except FileNotFoundError:
         return f"fail no {kind} named {name!r}; saved: {', '.join(store.names(kind)) or 'none'}"
-    except ValueError as e:
+    except (ValueError, OSError) as e:  # a damaged file (FileError) names itself
         return f"fail {e}"
     return None
 

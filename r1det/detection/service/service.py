@@ -313,6 +313,8 @@ class DetectorService:
                 persistence.autosave(self.detector, self.store, self.config.autosave_dataset)
             except ValueError as e:
                 return f"fail {e}"
+            except OSError as e:  # forgotten in memory, not on disk: say so
+                return f"fail forgot {label}, but could not save the model: {e}"
             classes = self.detector.classes
         self.outputs.detections(-1, time.time(), DetectionResult.empty(), classes)
         return "ok forgot everything" if label == "all" else f"ok forgot {label}"

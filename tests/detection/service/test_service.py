@@ -186,8 +186,9 @@ def test_names_cannot_escape_the_data_dir(tmp_path):
     assert store.path("model", "ok-name_1.v2") == tmp_path / "models" / "ok-name_1.v2.pt"
     assert store.last() == {}
     (tmp_path / "last.json").write_text("{not json")
-    assert store.last() == {}  # a damaged pointer is ignored, not fatal
-    store.set_last("model", "m")
+    with pytest.raises(ValueError, match="last.json: not a valid last.json"):  # named (the service goes on)
+        store.last()
+    store.set_last("model", "m")  # replaces the damaged pointer
     assert store.last() == {"model": "m"}
 
 
