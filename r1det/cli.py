@@ -80,10 +80,15 @@ def _bus_flags() -> argparse.ArgumentParser:
 
 
 def bus_config_from(args: argparse.Namespace):
+    """The bus settings of the flags, the environment and the bus file; a missing or damaged file, or a bad
+    value, is a :class:`UsageError` (the message names the file)."""
     from r1det.bus.config import load_bus_config
 
-    return load_bus_config(args.bus_config, connect=args.connect, listen=args.listen,
-                           namespace=args.namespace, mode=args.mode)
+    try:
+        return load_bus_config(args.bus_config, connect=args.connect, listen=args.listen,
+                               namespace=args.namespace, mode=args.mode)
+    except (ValueError, OSError) as e:
+        raise UsageError(str(e)) from None
 
 
 def _node(args: argparse.Namespace, who: str):
@@ -342,12 +347,19 @@ def settings_table(config_cls: type) -> str:
 
 
 def _delegate(argv: list[str]) -> int | None:
-    """Run a delegated command if argv starts with its words."""
+    """Run a delegated command if argv starts with its words. A file it was given that is missing or
+    damaged (e.g. ``--weights``) ends it with one line naming the file and exit code 2."""
+    from r1det.files import FileError
+
     for words, entry in DELEGATED.items():
         if tuple(argv[: len(words)]) == words:
             mod, _, fn = entry.target.partition(":")
             main: Callable[[list[str]], int] = getattr(importlib.import_module(mod), fn)
-            return main(argv[len(words):])
+            try:
+                return main(argv[len(words):])
+            except (FileError, FileNotFoundError) as e:
+                print(f"r1det {' '.join(words)}: error: {e}", file=sys.stderr)
+                return 2
     return None
 
 
@@ -378,9 +390,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from r1det.files import FileError
+
     try:
         return args.func(args)
-    except UsageError as e:
+    except (UsageError, FileError) as e:
         print(f"r1det {args.cmd}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

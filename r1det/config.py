@@ -112,15 +112,19 @@ def replace_setting(cfg: T, name: str, value: Any, settable: Sequence[str] | Non
 
 
 def load_section(path: str | Path | None, section: str) -> dict[str, Any]:
-    """The ``[section]`` table of a TOML file (the whole file if it has no such table)."""
+    """The ``[section]`` table of a TOML file (the whole file if it has no such table).
+
+    Raises FileNotFoundError if missing, :class:`~r1det.files.FileError` (a ValueError naming the file) if it
+    is not UTF-8 TOML or has tables but not this one."""
     if path is None:
         return {}
-    with open(path, "rb") as f:
-        data = tomllib.load(f)
+    from r1det.files import FileError, read_toml
+
+    data = read_toml(path, "config")
     if section in data and isinstance(data[section], dict):
         return dict(data[section])
     if any(isinstance(v, dict) for v in data.values()):
-        raise ValueError(f"{path} has no [{section}] table")
+        raise FileError(path, f"has no [{section}] table")
     return dict(data)
 
 

@@ -38,7 +38,6 @@ import subprocess
 import sys
 import threading
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -46,6 +45,7 @@ from typing import Any, TextIO
 from r1det.bus import Node, connect, list_ports
 from r1det.bus.config import BusConfig
 from r1det.config import build_config
+from r1det.files import FileError, parse_toml, read_text
 from r1det.modules import MODULES, load_module_class
 from r1det.portspec import PortSpec
 
@@ -117,30 +117,52 @@ def _connection_lines(text: str) -> tuple[int, ...]:
 
 
 def load_manifest(path: str | Path) -> Manifest:
+    """The manifest in ``path`` (or the shipped ``ports/<path>.toml``).
+
+    Raises:
+        FileNotFoundError if there is no such manifest; :class:`~r1det.files.FileError` (a ValueError naming
+        the file) if it is empty, truncated, garbled or of another kind (not UTF-8 TOML, no ``[[modules]]``,
+        a key of the wrong type), or its modules are not what the launcher can start.
+    """
     p = resolve_manifest_path(path)
-    text = p.read_text()
-    data = tomllib.loads(text)
+    text = read_text(p, "manifest")
+    data = parse_toml(text, p, "manifest")
     app = data.get("app", {})
+    modules, connections = data.get("modules"), data.get("connections", [])
+    if not isinstance(app, dict):
+        raise FileError(p, "not a manifest: [app] must be a table")
+    if not modules:
+        raise FileError(p, "not a manifest: no [[modules]] (empty, truncated, or a file of another kind)")
+    if not _tables(modules) or not _tables(connections):
+        raise FileError(p, "not a manifest: [[modules]] and [[connections]] must be arrays of tables")
     mods = []
-    for i, m in enumerate(data.get("modules", [])):
+    for i, m in enumerate(modules):
         if "kind" not in m:
-            raise ValueError(f"{p}: module #{i} has no kind")
+            raise FileError(p, f"module #{i} has no kind")
         if m["kind"] not in MODULES:
-            raise ValueError(f"{p}: unknown module kind {m['kind']!r}; known: {', '.join(sorted(MODULES))}")
+            raise FileError(p, f"unknown module kind {m['kind']!r}; known: {', '.join(sorted(MODULES))}")
         unknown = set(m) - {"kind", "name", "config", "restart"}
         if unknown:
-            raise ValueError(f"{p}: module #{i} has unknown keys {sorted(unknown)}")
+            raise FileError(p, f"module #{i} has unknown keys {sorted(unknown)}")
+        if not isinstance(m.get("name", ""), str) or not isinstance(m.get("config", {}), dict) \
+                or not isinstance(m.get("restart", False), bool):
+            raise FileError(p, f"module #{i}: name must be a string, config a table, restart true or false")
         mods.append(ModuleSpec(m["kind"], m.get("name", m["kind"]), dict(m.get("config", {})),
-                               bool(m.get("restart", False))))
+                               m.get("restart", False)))
     names = [m.name for m in mods]
     if len(set(names)) != len(names):
-        raise ValueError(f"{p}: module names must be unique, got {names}")
+        raise FileError(p, f"module names must be unique, got {names}")
     conns = []
-    for c in data.get("connections", []):
-        if set(c) != {"from", "to"}:
-            raise ValueError(f"{p}: a connection needs exactly 'from' and 'to', got {sorted(c)}")
+    for c in connections:
+        if set(c) != {"from", "to"} or not all(isinstance(c[k], str) for k in c):
+            raise FileError(p, f"a connection needs exactly 'from' and 'to' port names, got {c}")
         conns.append((c["from"], c["to"]))
-    return Manifest(app.get("name", p.stem), tuple(mods), tuple(conns), p, _connection_lines(text))
+    name = app.get("name", p.stem)
+    return Manifest(name if isinstance(name, str) else p.stem, tuple(mods), tuple(conns), p, _connection_lines(text))
+
+
+def _tables(value: Any) -> bool:
+    return isinstance(value, list) and all(isinstance(v, dict) for v in value)
 
 
 def module_ports(spec: ModuleSpec) -> tuple[PortSpec, ...]:

@@ -15,8 +15,8 @@ def data_path(folder: str) -> Path:
 
 
 def load_toml(path: str | Path | None, folder: str, default: str) -> dict:
-    """The TOML table in ``path``, or in the shipped ``<folder>/<default>`` when ``path`` is None."""
-    import tomllib
+    """The TOML table in ``path``, or in the shipped ``<folder>/<default>`` when ``path`` is None.
+    FileNotFoundError if missing; :class:`~r1det.files.FileError` (a ValueError naming the file) if damaged."""
+    from r1det.files import read_toml
 
-    with open(Path(path) if path else data_path(folder) / default, "rb") as f:
-        return tomllib.load(f)
+    return read_toml(Path(path) if path else data_path(folder) / default, default)

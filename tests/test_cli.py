@@ -172,3 +172,38 @@ def test_no_router_is_one_line_with_exit_code_3():
 def test_version():
     done = r1det("--version")
     assert done.returncode == 0 and done.stdout.startswith("r1det "), done
+
+
+#: a damaged file given on the command line -> what the one error line says after "<file>: "
+DAMAGED = {
+    "empty manifest": (["run", "{file}"], b"", "not a manifest: no [[modules]]"),
+    "half a manifest": (["run", "{file}"], b'[app]\nname = "x"\n\n[[modules]]\nkind = "cam', "TOML syntax error"),
+    "garbled manifest": (["run", "{file}"], b'[app]\nname = "\xff\xfe"\n', "not a manifest file: not UTF-8 text"),
+    "a model given as manifest": (["run", "{file}"], b"PK\x03\x04\x00\x81", "not a manifest file: not UTF-8 text"),
+    "garbled --config": (["module", "camera", "--config", "{file}"], b"[camera]\nrate = \x81\n",
+                         "not a config file: not UTF-8 text"),
+    "half a --config": (["module", "camera", "--config", "{file}"], b'[camera]\nsource = "fra',
+                        "not a config file: TOML syntax error"),
+    "garbled --bus-config": (["module", "camera", "--bus-config", "{file}"], b"[bus]\nmode = \xff\n",
+                             "not a bus config file: not UTF-8 text"),
+    "--bus-config of another kind": (["name", "list", "--bus-config", "{file}"], b'[camera]\nrate = 3\n',
+                                     "bad bus config: unknown bus settings ['camera']"),
+}
+
+
+@pytest.mark.parametrize("case", DAMAGED)
+def test_a_damaged_file_ends_in_one_line_naming_it_and_exit_code_2(case, tmp_path):
+    argv, data, says = DAMAGED[case]
+    path = tmp_path / "file.toml"
+    path.write_bytes(data)
+    done = r1det(*(a.replace("{file}", str(path)) for a in argv))
+    assert done.returncode == 2, (done.returncode, done.stdout, done.stderr)
+    assert "Traceback" not in done.stderr + done.stdout, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"r1det {argv[0]}: error: ") and f"{path}: " in line and says in line, line
+
+
+def test_a_missing_bus_config_is_one_line_naming_it():
+    done = r1det("module", "camera", "--bus-config", "/nonexistent/bus.toml")
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert done.stderr.strip() == "r1det module: error: bus config file /nonexistent/bus.toml does not exist"

@@ -35,7 +35,6 @@ import dataclasses
 import json
 import os
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +42,8 @@ from typing import Any
 
 import platformdirs
 import zenoh
+
+from r1det.files import FileError, read_toml
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _NAMESPACE_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
@@ -162,10 +163,15 @@ def load_bus_config(
     env = os.environ if env is None else env
     cfg = BusConfig()
     file = Path(path) if path else default_config_path(env)
-    if file.is_file():
-        with open(file, "rb") as f:
-            data = tomllib.load(f)
-        cfg = _from_mapping(cfg, data.get("bus", data))
+    if file.exists():
+        data = read_toml(file, "bus config")
+        table = data.get("bus", data)
+        if not isinstance(table, dict):
+            raise FileError(file, f"not a bus config file: 'bus' must be a table, got {table!r}")
+        try:
+            cfg = _from_mapping(cfg, table)
+        except (ValueError, TypeError) as e:
+            raise FileError(file, f"bad bus config: {e}") from None
     elif path:
         raise FileNotFoundError(f"bus config file {file} does not exist")
     env_map = {
