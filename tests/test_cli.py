@@ -138,7 +138,8 @@ WRONG = {
     "--set without =": (["module", "camera", "--set", "foo"], "--set expects key=value"),
     "unknown setting": (["module", "camera", "--set", "nosuch=1"], "unknown settings ['nosuch']"),
     "setting of the wrong type": (["module", "camera", "--set", "width=abc"], "expects int"),
-    "missing config file": (["module", "camera", "--config", "/nonexistent/r1det.toml"], "No such file"),
+    "missing config file": (["module", "camera", "--config", "/nonexistent/r1det.toml"],
+                            "no config file at /nonexistent/r1det.toml"),
     "missing manifest": (["run", "/nonexistent/app.toml"], "no manifest /nonexistent/app.toml"),
 }
 

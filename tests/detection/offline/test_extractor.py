@@ -170,10 +170,10 @@ def test_weights_round_trip_atomically(tmp_path, backbone):
     with pytest.raises(FileNotFoundError, match="r1det pretrain"):
         load_stage(tmp_path / "missing.pt")
     (tmp_path / "bad.pt").write_bytes(b"not a model")
-    with pytest.raises(ValueError, match="bad.pt is not an r1det off-line stage file"):
+    with pytest.raises(ValueError, match="bad.pt: not an r1det off-line stage weights file"):
         load_stage(tmp_path / "bad.pt")
     torch.save({"format": "something else"}, tmp_path / "other.pt")
-    with pytest.raises(ValueError, match="other.pt is not an r1det off-line stage file"):
+    with pytest.raises(ValueError, match="other.pt: not an r1det off-line stage weights file"):
         load_stage(tmp_path / "other.pt")
 
 

@@ -195,7 +195,7 @@ def test_load_errors(detector, extractor, tmp_path):
     torch.save({**payload, "version": 99}, tmp_path / "v99.pt")
     with pytest.raises(ValueError, match="version 99"):
         other.load_model(tmp_path / "v99.pt")
-    with pytest.raises(ValueError, match="not a r1det-dataset"):
+    with pytest.raises(ValueError, match="model.pt: not an r1det-dataset file"):
         other.load_dataset(path)
     small = OnlineDetector(PatchExtractor(channels=4), CONFIG)
     with pytest.raises(ValueError, match="dimension 72"):
