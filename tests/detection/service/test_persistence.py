@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import tempfile
 
 import pytest
 
@@ -14,6 +15,7 @@ from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.service import DetectorService, DetectorServiceConfig
 from r1det.detection.service.store import ModelStore
 from tests.detection.fakes import CONFIG, fitted_extractor, frames
+from tests.helpers import dev_full_mkstemp
 
 
 @pytest.fixture(scope="module")
@@ -152,3 +154,13 @@ def test_saving_on_a_full_disk_fails_naming_the_file_and_keeps_the_old_one(extra
     assert not (root / "datasets" / "full.pt").exists()
     assert svc.command(["load", "model", "full"]) == "ok loaded model full: 1 classes"  # the old one
     assert svc.command(["save", "model", "other"]).startswith("ok saved model other")  # other files save
+
+
+def test_forgetting_on_a_full_disk_says_the_change_was_not_saved(extractor, trained, tmp_path, monkeypatch):
+    root = copy(trained, tmp_path / "data")
+    before = (root / "models" / "last.pt").read_bytes()
+    svc = service(extractor, root)
+    monkeypatch.setattr(tempfile, "mkstemp", dev_full_mkstemp(tempfile.mkstemp, "last"))  # the autosave's file
+    assert svc.command(["forget", "red"]) == ("fail forgot red, but could not save the model: [Errno 28] No space "
+                                              f"left on device: '{root / 'models' / 'last.pt'}'")
+    assert svc.detector.classes == [] and (root / "models" / "last.pt").read_bytes() == before
