@@ -172,7 +172,8 @@ def load_trajectory(path: str | Path | None = None) -> Trajectory:
     """The trajectory in ``path``, or the shipped ``sim/exploration.toml`` when ``path`` is None or "".
 
     Raises:
-        TrajectoryError: a file that does not check; FileNotFoundError; tomllib.TOMLDecodeError (a ValueError).
+        TrajectoryError: a file that does not check; FileNotFoundError; r1det.files.FileError (a ValueError naming
+            the file: not UTF-8 TOML).
     """
     source = str(path) if path else "sim/exploration.toml"
     return Trajectory.from_dict(load_toml(path or None, "sim", "exploration.toml"), source)
