@@ -1,5 +1,8 @@
 """``r1det run ports/<app>.toml``: start an application, like yarpmanager.
 
+Why one file of about 420 lines: the manifest's reading and checking and the supervisor that starts, watches
+and restarts its processes share the manifest's types and one error style; apart, neither is a whole tool.
+
 A manifest lists modules (kind, optional instance name, config table, restart policy) and the
 connections between their ports::
 

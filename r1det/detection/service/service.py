@@ -1,5 +1,7 @@
 """The detector's behaviour behind ``r1det module detector``, without Zenoh. The module connects ports to
 ``on_*``, runs ``work`` on its worker thread, answers RPC with ``command`` / ``status`` and draws ``outputs.drawn``.
+Why one file of about 420 lines: it is the one place where the ports', the RPC's and the worker's threads meet
+the two locks; the parts it routes to (sessions, states, files, journal) live in their own files.
 
 This class routes to the parts: the states and what each command may do in each are ``fsm/detector.toml``
 (:mod:`~r1det.detection.service.states`; ``status()["state"]`` is what the manager reads, see
