@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from r1det.bus import Detections, connect, parse_reply
+from r1det.bus import Detections, connect, list_ports, parse_reply
 from tests.helpers import make_frames, wait_until
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -38,7 +38,11 @@ def test_my_module_counts_labels_and_answers_rpc(procs, node):
     pub = node.out_port("/t/dets:o", Detections)
     proc = procs.spawn([sys.executable, str(EXAMPLES / "my_module.py"), "--set", "source=/t/dets:o",
                         "--set", "period=0.02"])
-    wait_until(lambda: proc.poll() is None and pub.has_readers(), 60, what="the counter listens to /t/dets:o")
+    # the module serves its RPC port last, once configured (r1det.module): its in-port may listen before
+    def ready() -> bool:
+        alive = proc.poll() is None and any(p.name == "/counter/rpc" for p in list_ports(node, timeout=0.5))
+        return alive and pub.has_readers()
+    wait_until(ready, 60, what="the counter's RPC port alive and the counter listening to /t/dets:o")
     for labels in (["mug"], ["mug", "book"], []):
         pub.write(Detections(image_seq=1, boxes=[[1, 2, 30, 40]] * len(labels), scores=[0.9] * len(labels),
                              labels=labels))
