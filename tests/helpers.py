@@ -185,6 +185,21 @@ sys.exit(main(sys.argv[1:]))
 """ % (str(ROOT),)  # noqa: UP031 - the template is Python code
 
 
+def robot_and_laptop_routers(procs: Processes, tmp_path: Path) -> tuple[str, str]:
+    """The robot's router admitting users robot and laptop, and a laptop router joined to it as laptop and
+    admitting annotator (password 4nn0); ``procs`` then starts processes as the robot's user. Returns the
+    (robot, laptop) endpoints. ``procs`` must have no R1DET_CONNECT: each router's endpoint says where it is."""
+    (tmp_path / "robot_users.txt").write_text("robot:r0b0t\nlaptop:l4pt0p\n")
+    (tmp_path / "laptop_users.txt").write_text("annotator:4nn0\n")
+    robot = start_router(procs, "--bus-config",
+                         bus_file(tmp_path / "robot.toml", users_file=tmp_path / "robot_users.txt"))
+    laptop = start_router(procs, "--connect", robot, "--bus-config",
+                          bus_file(tmp_path / "laptop.toml", user="laptop", password="l4pt0p",
+                                   users_file=tmp_path / "laptop_users.txt"))
+    procs.env.update(R1DET_CONNECT=robot, R1DET_USER="robot", R1DET_PASSWORD="r0b0t")
+    return robot, laptop
+
+
 # ---------------------------------------------------------------- test inputs
 def make_frames(folder: Path, n: int = 6) -> Path:
     """A camera folder (``r1det module camera --set source=FOLDER``): RGB frames uint8 [240, 320, 3] of

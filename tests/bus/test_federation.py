@@ -10,7 +10,15 @@ import sys
 import pytest
 
 from r1det.bus import BusConfig, BusError, Image, Node, list_ports
-from tests.helpers import Processes, bus_file, free_port, make_frames, start_router, wait_until
+from tests.helpers import (
+    Processes,
+    bus_file,
+    free_port,
+    make_frames,
+    robot_and_laptop_routers,
+    start_router,
+    wait_until,
+)
 
 CAMERA_PORTS = {"/camera/rpc", "/camera/rgbImage:o", "/camera/depthImage:o"}
 
@@ -52,17 +60,10 @@ def test_a_client_of_a_federated_router_reaches_the_robot_routers_modules(router
 def protected(tmp_path):
     """The robot router admitting robot and laptop; a camera module on it logged in as robot; the laptop router
     joining it as laptop and admitting annotator. Yields (robot endpoint, laptop endpoint, processes)."""
-    (tmp_path / "robot_users.txt").write_text("robot:r0b0t\nlaptop:l4pt0p\n")
-    (tmp_path / "laptop_users.txt").write_text("annotator:4nn0\n")
     procs = Processes("tcp/127.0.0.1:0", tmp_path)
     del procs.env["R1DET_CONNECT"]  # each router's own listen endpoint, or --connect, says where it is
     try:
-        robot = start_router(procs, "--bus-config",
-                             bus_file(tmp_path / "robot.toml", users_file=tmp_path / "robot_users.txt"))
-        laptop = start_router(procs, "--connect", robot, "--bus-config",
-                              bus_file(tmp_path / "laptop.toml", user="laptop", password="l4pt0p",
-                                       users_file=tmp_path / "laptop_users.txt"))
-        procs.env.update(R1DET_CONNECT=robot, R1DET_USER="robot", R1DET_PASSWORD="r0b0t")
+        robot, laptop = robot_and_laptop_routers(procs, tmp_path)
         procs.module("camera", f"source={make_frames(tmp_path / 'frames')}", "rate=30")
         yield robot, laptop, procs
     finally:

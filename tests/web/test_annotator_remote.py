@@ -13,14 +13,13 @@ import pytest
 from playwright.sync_api import sync_playwright
 
 from r1det.bus import Annotation, AnnotationRequest, BusConfig, Image, Node, connect
-from tests.helpers import Processes, bus_file, start_router, wait_until
+from tests.helpers import Processes, robot_and_laptop_routers, wait_until
 
 CHROMIUM = Path("/usr/bin/chromium")
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(),
                                 reason="needs Debian's Chromium at /usr/bin/chromium (apt-get install chromium)")
 NAME = "AnnotationsPropagator"
 W, H = 320, 240
-ROBOT = {"R1DET_USER": "robot", "R1DET_PASSWORD": "r0b0t"}
 
 
 def scene() -> np.ndarray:
@@ -32,17 +31,10 @@ def scene() -> np.ndarray:
 @pytest.fixture
 def two_routers(tmp_path):
     """(robot endpoint, laptop endpoint, processes with the robot's credentials in their environment)."""
-    (tmp_path / "robot_users.txt").write_text("robot:r0b0t\nlaptop:l4pt0p\n")
-    (tmp_path / "laptop_users.txt").write_text("annotator:4nn0\n")
     procs = Processes("tcp/127.0.0.1:0", tmp_path)
     del procs.env["R1DET_CONNECT"]  # each router's own listen endpoint, or --connect, says where it is
     try:
-        robot = start_router(procs, "--bus-config",
-                             bus_file(tmp_path / "robot.toml", users_file=tmp_path / "robot_users.txt"))
-        laptop = start_router(procs, "--connect", robot, "--bus-config",
-                              bus_file(tmp_path / "laptop.toml", user="laptop", password="l4pt0p",
-                                       users_file=tmp_path / "laptop_users.txt"))
-        procs.env.update(R1DET_CONNECT=robot, **ROBOT)
+        robot, laptop = robot_and_laptop_routers(procs, tmp_path)
         yield robot, laptop, procs
     finally:
         procs.stop_all()
