@@ -18,6 +18,23 @@ FLOW_BUDGET = 60.0
 #: Seconds the launcher may take to start the application's processes.
 START_BUDGET = 180.0
 
+#: One selector threshold: an image is asked for below it and self-labelled above it. The exploration holds six
+#: views, and the frames of one view score alike, so each view is asked or self-labelled as a whole. With the
+#: defaults (ask below 0.3 or with a box below 0.1, self-label above 0.5) whether any view is asked depended on
+#: the model: measured on the table's views, the image scores ran from 0.25 to 0.85 and one run on a busy
+#: machine asked 2 of 201 frames (its lowest view's boxes scored 0.10-0.15), too few for the tracker to answer
+#: any. The views lay on both sides of 0.5 in every run (lowest views 0.25-0.35, highest 0.75-1.0): with this
+#: threshold 5 runs (2 with both cores busy) asked 57-120 of 171-189 frames and self-labelled 69-114, and the
+#: tracker answered 55-116 of the asks (asks in a row at one view), like a table with a domain shift.
+SPLIT = 0.5
+#: The refinement tests' demo: 60 teaching frames per object (not the demo's 150, to keep the tests short)
+#: and the selector's one threshold SPLIT.
+REFINEMENT_SETTINGS = {
+    "detection": {"train_frames": 60, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
+    "manager": {"poll_period": 0.2, "train_timeout": LEARN_BUDGET},
+    "WSModule": {"th_low": SPLIT, "th_high": SPLIT},
+}
+
 
 def hang_guard(objects: int, waits: float) -> pytest.MarkDecorator:
     """The pytest-timeout of an e2e test: its own budgets added up, ``objects`` objects learned (each within

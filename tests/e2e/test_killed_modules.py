@@ -23,12 +23,10 @@ import time
 import pytest
 
 from r1det.bus import Bottle
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, REFINEMENT_SETTINGS, hang_guard, launch_demo, status
 from tests.helpers import wait_until
 
-TRAIN_FRAMES = 60
 GROUP = 0
-SPLIT = 0.5  # as tests/e2e/test_refinement_phase.py: views asked and self-labelled in every run
 #: Seconds for a killed module to be back (the launcher's restart: a Python process, torch for the detector)
 RESTART_BUDGET = 180.0
 EXPLORE_BUDGET = 600.0
@@ -36,10 +34,7 @@ EXPLORE_BUDGET = 600.0
 
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
-    yield from launch_demo(bus, tmp_path, monkeypatch,
-                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
-                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET},
-                           WSModule={"th_low": SPLIT, "th_high": SPLIT})
+    yield from launch_demo(bus, tmp_path, monkeypatch, **REFINEMENT_SETTINGS)
 
 
 class Watcher:

@@ -13,32 +13,19 @@ import pytest
 
 from r1det.bus import Bottle
 from r1det.eval.live import LiveScore
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, REFINEMENT_SETTINGS, hang_guard, launch_demo, status
 from tests.helpers import wait_until
 
-TRAIN_FRAMES = 60
 GROUP = 0
 #: Seconds for the exploration (six views, each held until its frames are scored, at most 30 s each, and
 #: the pauses while the teacher answers) and the update; then for the second pass, in inference.
 EXPLORE_BUDGET = 600.0
 SECOND_PASS_BUDGET = 300.0
-#: One selector threshold: an image is asked for below it and self-labelled above it. The exploration holds six
-#: views, and the frames of one view score alike, so each view is asked or self-labelled as a whole. With the
-#: defaults (ask below 0.3 or with a box below 0.1, self-label above 0.5) whether any view is asked depended on
-#: the model: measured on the table's views, the image scores ran from 0.25 to 0.85 and one run on a busy
-#: machine asked 2 of 201 frames (its lowest view's boxes scored 0.10-0.15), too few for the tracker to answer
-#: any. The views lay on both sides of 0.5 in every run (lowest views 0.25-0.35, highest 0.75-1.0): with this
-#: threshold 5 runs (2 with both cores busy) asked 57-120 of 171-189 frames and self-labelled 69-114, and the
-#: tracker answered 55-116 of the asks (asks in a row at one view), like a table with a domain shift.
-SPLIT = 0.5
 
 
 @pytest.fixture
 def app(bus, tmp_path, monkeypatch):
-    yield from launch_demo(bus, tmp_path, monkeypatch,
-                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
-                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET},
-                           WSModule={"th_low": SPLIT, "th_high": SPLIT})
+    yield from launch_demo(bus, tmp_path, monkeypatch, **REFINEMENT_SETTINGS)
 
 
 def spoken(port) -> list[str]:
