@@ -101,6 +101,20 @@ def _labelled_boxes(labels: list[str], boxes: np.ndarray) -> str:
     return " ".join(f"({lab} {b[0]:.0f} {b[1]:.0f} {b[2]:.0f} {b[3]:.0f})" for lab, b in zip(labels, boxes))
 
 
+def _bottle_values(values: list[Any], depth: int = 0) -> bool:
+    """Whether ``values`` holds only what a Bottle line can say: str, int, finite float, lists of them
+    (nested at most 32 deep); not bool, None, bytes or maps, which ``format_bottle`` cannot write."""
+    for v in values:
+        if isinstance(v, list):
+            if depth >= 32 or not _bottle_values(v, depth + 1):
+                return False
+        elif isinstance(v, bool) or not isinstance(v, (str, int, float)):
+            return False
+        elif isinstance(v, float) and not math.isfinite(v):
+            return False
+    return True
+
+
 def _str_list(v: Any, what: str) -> list[str]:
     if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
         raise DecodeError(f"{what}: expected a list of strings")
@@ -464,8 +478,8 @@ class Bottle(Message):
     @classmethod
     def _from_body(cls, d: dict[str, Any], seq: int, stamp: float) -> Bottle:
         values = d.get("values")
-        if not isinstance(values, list):
-            raise DecodeError("Bottle: values must be a list")
+        if not isinstance(values, list) or not _bottle_values(values):
+            raise DecodeError("Bottle: values must be a list of strings, integers, finite floats and such lists")
         return cls(seq, stamp, values)
 
     def summary(self) -> str:

@@ -105,6 +105,23 @@ def test_wrong_shape_nan_boxes_and_oversize_rejected():
         decode(b"\x00" * 2000, Image, max_size=1000)
 
 
+def _nested(depth: int) -> list:
+    v: list = ["deep"]
+    for _ in range(depth):
+        v = [v]
+    return v
+
+
+@pytest.mark.parametrize("values", [[None], [True], [b"\x00"], [{"a": 1}], [1.5, float("nan")], [["a", [float("inf")]]],
+                                    _nested(40)])
+def test_bottle_values_a_line_cannot_say_are_rejected(values):
+    """A Bottle carries strings, ints, finite floats and lists of them (what ``bottle.parse`` makes); a map, None,
+    bytes or a bool in it made the readers' ``format_bottle`` or ``str`` handling fail (found by the fuzz)."""
+    with pytest.raises(DecodeError, match="Bottle: values"):
+        decode(reframe(encode(Bottle(values=["x"])), lambda h: h.update(values=values)), Bottle)
+    assert decode(encode(Bottle(values=["a", 1, -2.5, ["b", [3]]])), Bottle).values == ["a", 1, -2.5, ["b", [3]]]
+
+
 def test_mismatched_lengths_rejected_at_construction():
     with pytest.raises(ValueError, match="same length"):
         Detections(image_seq=0, boxes=[[0, 0, 1, 1]], scores=[], labels=["a"])
