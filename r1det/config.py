@@ -10,6 +10,7 @@ string but False, 2.5 for an int is an error), and the dataclass's ``__post_init
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -50,6 +51,8 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
         inner = [a for a in args if a is not type(None)]
         return _coerce(name, inner[0], value) if len(inner) == 1 else value
     if hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):  # TOML reads nan and inf; no setting means them
+            raise ValueError(f"setting {name!r} expects a finite number, got {value!r}")
         return float(value)
     if hint is str and isinstance(value, (int, float)) and not isinstance(value, bool):
         return str(value)

@@ -40,6 +40,9 @@ def test_values_are_coerced_to_the_field_type(name, value, expected):
     ("flag", 1, "flag: expects bool, got 1"),
     ("count", -1, "count: count must be >= 0"),
     ("colour", "red", "unknown parameter 'colour'; settable: count, ratio, flag, label, sizes, optional"),
+    ("ratio", "nan", "ratio: expects a finite number, got nan"),  # TOML reads nan and inf as floats
+    ("ratio", "-inf", "ratio: expects a finite number, got -inf"),
+    ("optional", "inf", "optional: expects a finite number, got inf"),
 ])
 def test_wrong_values_and_names_are_clear_errors(name, value, message):
     with pytest.raises(SettingError) as e:
