@@ -210,5 +210,8 @@ class AnnotationQueue:
 
 
 def _number(v: Any) -> bool:
-    """A JSON number (not a bool); non-finite values are caught by the box check."""
-    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+    """A JSON number (not a bool) that fits a float: an integer of 400 digits does not (OverflowError in
+    numpy, found by the fuzz); non-finite floats are caught by the box check."""
+    if not isinstance(v, numbers.Real) or isinstance(v, bool):
+        return False
+    return not isinstance(v, int) or abs(v) <= 2 ** 1023

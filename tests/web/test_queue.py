@@ -96,6 +96,8 @@ def test_bad_and_repeated_requests_are_refused():
     (answer(boxes=[(1, 2, None, 4)]), 400, "bad_boxes"),
     (answer(boxes=[(1, 2, math.nan, 4)]), 400, "bad_boxes"),
     (answer(boxes=[(1, 2, math.inf, 4)]), 400, "bad_boxes"),
+    (answer(boxes=[(1, 2, 10**400, 4)]), 400, "bad_boxes"),   # JSON's big integers: no float holds it (fuzz)
+    (answer(boxes=[(1, 2, -10**309, 4)]), 400, "bad_boxes"),
     (answer(boxes=[(10, 2, 5, 4)]), 400, "bad_boxes"),        # x2 < x1
     (answer(boxes=[(0, 0, W + 5, 10)]), 400, "bad_boxes"),     # outside the image
     (answer(boxes=[(-5, 0, 10, 10)]), 400, "bad_boxes"),
