@@ -141,6 +141,9 @@ class Module:
         return {**_BUILTINS, **settable, **self.COMMANDS}
 
     def port_stats(self) -> dict[str, dict[str, Any]]:
+        """Per port: ``kind``, ``received``, ``dropped_bad``, ``overwritten``, ``last_error``; an input port also
+        ``pending`` (arrived, not read yet) and ``connections``. Every payload that reached an input port is in
+        exactly one of ``received``, ``dropped_bad``, ``overwritten`` and ``pending``."""
         from r1det.bus.ports import InPort, OutPort
 
         out = {}
@@ -148,7 +151,8 @@ class Module:
             if isinstance(obj, (InPort, OutPort)):
                 info = obj.info()
                 out[obj.name] = {k: info[k] for k in ("kind", "received", "dropped_bad", "overwritten", "last_error")}
-                if "connections" in info:
+                if isinstance(obj, InPort):  # arrived, not yet read: with the counters, every payload is accounted
+                    out[obj.name]["pending"] = obj.pending()
                     out[obj.name]["connections"] = info["connections"]
         return out
 
@@ -174,6 +178,8 @@ class Module:
         if not words:
             return "fail empty command; try help"
         cmd = words[0]
+        if cmd in ("help", "status", "quit") and len(words) != 1:
+            return f"fail usage: {cmd} (no arguments)"
         if cmd == "help":
             width = max(len(k) for k in self.all_commands())
             return "ok commands:\n" + "\n".join(f"  {k:<{width}}  {v}" for k, v in self.all_commands().items())

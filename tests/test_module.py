@@ -8,8 +8,9 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import pytest
+import zenoh
 
-from r1det.bus import Bottle, RpcError
+from r1det.bus import Bottle, Detections, RpcError, encode, names
 from r1det.module import Module, ModuleConfig, run_module
 from r1det.portspec import PortSpec
 from tests.helpers import wait_until
@@ -153,6 +154,44 @@ def test_a_port_handler_and_respond_never_run_at_the_same_time(probe, node):
     status = client.ask("status")
     assert status["workers"]["counter"]["running"] and status["workers"]["counter"]["progress"]["steps"] > 0
     assert set(status["ports"]) >= {"/probe/ticks:i", "/probe/beats:i", "/probe/said:o"}  # opened from the table
+
+
+def test_status_accounts_for_every_payload_of_an_input_port(probe, node):
+    """received + dropped_bad + overwritten + pending = what arrived, with the port's reader held up."""
+    client, mod = probe
+    key = names.data_key(node.namespace, "/t/acc:o")
+    mod.ticks_in.connect("/t/acc:o")
+    pub = node.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    wait_until(lambda: pub.matching_status.matching, 10, what="probe listens")
+    pub.put(encode(Bottle(values=["hold"])))  # the handler holds the module until released
+    assert mod.entered.wait(10), "the tick handler did not run"
+    for payload in (b"garbage", encode(Detections()), encode(Bottle(values=["x"]))):
+        pub.put(payload)
+    # while the handler holds the module, the three wait unread (port_stats takes no lock; status would wait)
+    held = wait_until(lambda: (p := mod.port_stats()["/probe/ticks:i"])["pending"] == 3 and p, 10,
+                      what="three payloads pending")
+    assert (held["received"], held["dropped_bad"], held["overwritten"]) == (1, 0, 0)
+    mod.release.set()
+
+    def counts():
+        p = client.ask("status")["ports"]["/probe/ticks:i"]
+        return p if p["pending"] == 0 and p["received"] + p["dropped_bad"] == 4 else None
+    p = wait_until(counts, 10, what="all four payloads accounted for")
+    assert (p["received"], p["dropped_bad"], p["overwritten"]) == (2, 2, 0) and p["connections"] == ["/t/acc:o"]
+    pub.undeclare()
+
+
+@pytest.mark.parametrize("line", ["help me", "status now", "quit 3", "quit now please"])
+def test_built_ins_take_no_arguments(probe, line):
+    client, _ = probe
+    assert client.call(line) == f"fail usage: {line.split()[0]} (no arguments)"
+    assert client.call("help").startswith("ok")  # "quit 3" did not stop the module
+
+
+def test_a_line_that_is_not_utf8_gets_a_fail_reply(probe, node):
+    key = names.rpc_key(node.namespace, "/probe/rpc")
+    got = [r.ok.payload.to_string() for r in node.session.get(key, payload=b"\xff\xfe status", timeout=10) if r.ok]
+    assert len(got) == 1 and got[0].startswith("fail unknown command"), got
 
 
 def test_set_and_get_check_names_types_and_what_may_change(probe):

@@ -92,7 +92,8 @@ class RpcServer:
             if query is None:
                 return
             try:
-                line = query.payload.to_string() if query.payload is not None else ""
+                # bytes that are not UTF-8 become U+FFFD, so such a line gets its "fail unknown command" reply
+                line = query.payload.to_bytes().decode("utf-8", "replace") if query.payload is not None else ""
                 try:
                     reply = self.handler(line)
                 except Exception as e:  # a handler bug becomes a fail reply, not a dead port
