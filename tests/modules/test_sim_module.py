@@ -90,6 +90,9 @@ def test_sim_rpc_scenes_and_errors(sim, node):
     status = client.ask("status")
     assert status["paused"] and status["scene"]["kind"] == "table"
     assert client.call("resume") == "ok resumed" and client.call("reset") == "ok reset"
+    for cmd in ("objects", "pause", "resume", "reset"):  # a wrong arity is refused, not taken (a fuzz found it)
+        assert client.call(f"{cmd} now 2") == f"fail usage: {cmd} (no arguments)"
+    assert not client.ask("status")["paused"]
 
 
 def test_the_module_config_is_a_sim_config():
