@@ -175,12 +175,12 @@ class SimModule(Module):
         cmd = words[0]
         if cmd == "scene":
             return self._scene(words[1:])
+        if cmd in ("objects", "pause", "resume", "reset") and len(words) != 1:
+            return f"fail usage: {cmd} (no arguments)"
         if cmd == "objects":
             rows = [f"{o.name} {o.category} {o.split} {'-' if o.group is None else o.group}"
                     for o in self.sim.catalog.instances]
             return "ok " + str(len(rows)) + " objects (name category split group)\n" + "\n".join(rows)
-        if cmd in ("objects", "pause", "resume", "reset") and len(words) != 1:
-            return f"fail usage: {cmd} (no arguments)"
         if cmd == "pause":
             self.paused = True
             return "ok paused"
