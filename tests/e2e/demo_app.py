@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from r1det.launcher import Launcher, load_manifest
+from r1det.launcher import Launcher, Manifest, load_manifest
 
 #: Seconds allowed to learn one object (the detector's and the manager's ``train_timeout``, and the tests'
 #: wait). A budget that only catches a hang, never a speed check (speed is ``r1det bench``'s): idle, an
@@ -41,12 +41,14 @@ def overrides(manifest, **by_name):
     return dataclasses.replace(manifest, modules=mods)
 
 
-def launch_demo(bus, tmp_path, monkeypatch, **by_name) -> Iterator[Launcher]:
-    """Start the demo manifest (data under ``tmp_path``) with overrides; yield the launcher; stop it."""
+def launch_demo(bus, tmp_path, monkeypatch, manifest: Manifest | None = None, **by_name) -> Iterator[Launcher]:
+    """Start the demo manifest (or ``manifest``; data under ``tmp_path``) with overrides; yield the launcher;
+    stop it. Every module's output goes to ``tmp_path / "modules.log"``."""
     monkeypatch.setenv("R1DET_DATA", str(tmp_path / "data"))
     monkeypatch.setenv("MUJOCO_GL", "egl")
     log = open(tmp_path / "modules.log", "w", buffering=1)  # every module's output, kept for a failed test
-    launcher = Launcher(overrides(load_manifest("demo"), **by_name), bus, out=log, start_timeout=START_BUDGET)
+    app = overrides(manifest or load_manifest("demo"), **by_name)
+    launcher = Launcher(app, bus, out=log, start_timeout=START_BUDGET)
     try:
         launcher.start()
         yield launcher

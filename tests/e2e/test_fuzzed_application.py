@@ -1,0 +1,297 @@
+"""Fuzzed ports, the whole application running (issue 14): the demo application (sim, blobber, gaze, detector,
+manager, explorer, selector, tracker, teacher) and the web annotator, as real processes, learn one object and
+name it; then every input port of every module gets generated payloads (``tests/fuzz.py``) and every RPC port
+generated command lines; no process dies, every payload is accounted for in its module's ``status``, every line
+gets a ``fail ...`` reply, and the object is still named.
+
+Per input port (from the modules' ``ports()`` tables): its real connections are taken off and it is connected to
+a fuzz source of its own, then it gets
+
+* ``N_INVALID`` payloads ``decode`` rejects (garbage, other types, wrong shapes and dtypes, NaN and inverted
+  boxes, wrong-length lists, bad envelopes) and the ``huge_payloads`` (two over the 64 MB limit: a handful per
+  port, not 1000, since they are big; published once on a key every port listens to), which must all be
+  counted as drops: ``dropped_bad`` (validated and refused), ``overwritten`` (a latest-only port or a full
+  strict queue skipped it unread) or still ``pending``; nothing ``received``;
+* ``N_ODD`` valid but unusual messages (boxes outside the image, unknown request ids, tiny images, JPEGs that
+  are no JPEG, extreme joint targets, Bottles of the wrong arity) that the module's handlers must survive:
+  none ``dropped_bad``, all received, overwritten or pending.
+
+Then its real connections come back. Per RPC port: ``N_LINES`` generated lines, the ``long_lines`` and the
+``NON_UTF8`` payloads, each answered ``fail ...`` (never silence, never ``fail internal error``). The annotator's
+``POST /api/answer`` gets ``N_ANSWERS`` malformed answers, each refused with a 4xx and counted in its ``status``.
+The table (per port: tried, counted, crashes) is written to ``fuzz_table.md`` / ``.json`` in the test's folder
+and printed; docs/reliability.md shows a measured one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+import urllib.error
+import urllib.request
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import zenoh
+
+from r1det.boxes import centre
+from r1det.bus import AnnotationRequest, Detections, Image, Joints, encode, names
+from r1det.bus.registry import admin
+from r1det.demo import _VIEWER
+from r1det.launcher import ModuleSpec, load_manifest, module_ports
+from r1det.modules import load_module_class
+from tests import fuzz
+from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, hang_guard, launch_demo, status
+from tests.helpers import wait_until
+
+N_INVALID = 1000
+N_ODD = 150
+N_LINES = 1000
+N_ANSWERS = 1000
+TRAIN_FRAMES = 60
+OPEN_ID = "fuzz-open"  # the one request left open on the annotator, so answers reach the box checks
+COUNTERS = ("received", "dropped_bad", "overwritten", "pending")
+
+
+def manifest():
+    """The demo with the web annotator added beside the teacher (the viewer's ports wired as in ``--annotate``)."""
+    demo = load_manifest("demo")
+    annotator = ModuleSpec("annotator", "annotator", {"timeout": 600.0})
+    return replace(demo, modules=(*demo.modules, annotator), connections=(*demo.connections, *_VIEWER))
+
+
+@pytest.fixture
+def app(bus, tmp_path, monkeypatch):
+    yield from launch_demo(bus, tmp_path, monkeypatch, manifest=manifest(),
+                           detection={"train_frames": TRAIN_FRAMES, "max_rate": 8.0, "train_timeout": LEARN_BUDGET},
+                           manager={"poll_period": 0.2, "train_timeout": LEARN_BUDGET})
+
+
+def replies_naming(node, obj: str, blobs) -> list[str]:
+    """"what is this" 8 times, 1 s apart, with ``obj`` shown as it was taught and the head following it."""
+    sim, manager = node.rpc_client("/sim/rpc", timeout=30), node.rpc_client("/manager/rpc", timeout=30)
+    assert sim.call(f"scene handheld {obj} mixed 0").startswith("ok")
+    assert node.rpc_client("/gaze/rpc", timeout=30).call("track-blob") == "ok tracking the blob"
+
+    def centred():
+        m = blobs.read(timeout=0.5)
+        return m is not None and len(m.boxes) == 1 and math.dist(centre(m.boxes[0]), (159.5, 119.5)) < 30
+    wait_until(centred, 30, 0, what="the gaze centring the blob")
+    time.sleep(1.0)  # detections of frames with the object centred (the answer votes over the last second)
+    replies = []
+    for _ in range(8):
+        replies.append(manager.call("what is this"))
+        time.sleep(1.0)
+    return replies
+
+
+def port_counts(node, app) -> dict[str, dict[str, int]]:
+    """Every input port's counters, from its module's ``status``."""
+    out = {}
+    for child in app.children:
+        st = status(node.rpc_client(child.spec.rpc_port, timeout=30))
+        for name, p in st["ports"].items():
+            if p["kind"] == "in":
+                out[name] = {k: p[k] for k in COUNTERS}
+    return out
+
+
+def settled(node, app, expect: dict[str, int], base: dict[str, dict[str, int]]):
+    """The counters once every port has accounted for the ``expect[port]`` payloads sent since ``base``."""
+    deadline = time.monotonic() + 120
+    while True:
+        now = port_counts(node, app)
+        delta = {p: {k: now[p][k] - base[p][k] for k in COUNTERS} for p in expect}
+        short = {p: (expect[p], d) for p, d in delta.items() if sum(d.values()) < expect[p]}
+        if not short:
+            return now
+        if time.monotonic() > deadline:
+            raise AssertionError(f"after 120 s these ports had not accounted for every payload sent "
+                                 f"(sent, counters since): {short}")
+        time.sleep(0.5)
+
+
+def stable(node, app):
+    """The counters once they stop changing (queued real messages read) for 1 s."""
+    last = [port_counts(node, app)]
+
+    def same():
+        time.sleep(0.5)
+        now = port_counts(node, app)
+        ok = all(sum(now[p].values()) == sum(last[0][p].values()) for p in now)
+        last[0] = now
+        return now if ok else None
+    return wait_until(same, 60, 0.5, what="port counters settling once the real connections are off")
+
+
+def fuzz_rpc(node, rpc: str, cls, seed: int) -> dict:
+    """Every generated line to ``rpc``; the replies that are not a plain ``fail``."""
+    client = node.rpc_client(rpc, timeout=30)
+    lines = fuzz.generate(fuzz.rpc_lines(cls), N_LINES, seed) + fuzz.long_lines()
+    bad = []
+    for line in lines:
+        reply = client.call(line)
+        if not reply.startswith("fail") or reply.startswith("fail internal error"):
+            bad.append((line[:80], reply[:200]))
+    key = names.rpc_key(node.namespace, rpc)
+    for payload in fuzz.NON_UTF8:
+        got = [r.ok.payload.to_string() for r in node.session.get(key, payload=payload, timeout=10) if r.ok]
+        if not got or not got[0].startswith("fail") or got[0].startswith("fail internal error"):
+            bad.append((repr(payload), repr(got)))
+    return {"tried": len(lines) + len(fuzz.NON_UTF8), "bad": bad}
+
+
+def fuzz_answers(url: str) -> dict:
+    """Malformed answers to the annotator's ``POST /api/answer``: each must be refused with a 4xx."""
+    base, token = re.match(r"(http://[^/]+)/\?token=(\S+)", url).groups()
+    bodies = fuzz.generate(fuzz.answer_bodies(OPEN_ID), N_ANSWERS, 7) + [b"{" * 70_000]
+    statuses = []
+    for body in bodies:
+        req = urllib.request.Request(f"{base}/api/answer", data=body, method="POST",
+                                     headers={"X-Token": token, "Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                statuses.append(r.status)
+        except urllib.error.HTTPError as e:
+            statuses.append(e.code)
+    return {"tried": len(bodies), "statuses": statuses}
+
+
+@hang_guard(objects=1, waits=2 * 60 + 3 * 120 + 2 * 60 + 2 * 30)
+def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_path):
+    sim = node.rpc_client("/sim/rpc", timeout=30)
+    manager = node.rpc_client("/manager/rpc", timeout=30)
+    obj = next(line.split()[0] for line in sim.call("objects").splitlines()[1:] if line.split()[2:] == ["test", "0"])
+    spoken = obj.replace("_", " ")
+    blobs = node.in_port("/t/roi:i", Detections, connect=["/blobExtractor/roi:o"])
+    state = node.in_port("/t/joints:i", Joints, connect=["/r1sim/joints:o"])
+
+    # teach one object; the payloads are drawn while it learns
+    assert sim.call(f"scene handheld {obj} mixed 0").startswith("ok")
+    time.sleep(0.5)  # the gaze finds the blob
+    assert manager.call(f"have a look at this {spoken}") == f"ok Let me have a look at the {spoken}"
+    specs = {c.spec.name: c.spec for c in app.children}
+    inputs = [(spec, p) for spec in specs.values() for p in module_ports(spec) if p.direction == "in"]
+    types = {p.msg_type for _, p in inputs}
+    invalid = {t: fuzz.generate(fuzz.invalid_payloads(t), N_INVALID, 1) for t in types}
+    odd = {t: fuzz.generate(fuzz.odd_payloads(t), N_ODD, 2) for t in types}
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {obj}")
+    assert status(manager)["last_reply"] == f"ok Excellent, now I know the {spoken}"
+    before_replies = replies_naming(node, obj, blobs)
+    assert f"ok It is the {spoken}" in before_replies, before_replies
+    pose = wait_until(lambda: state.read(timeout=0.5), FLOW_BUDGET, what="the robot's joints").as_dict()
+
+    # every input port: off its real sources, onto a fuzz source of its own (and the shared key of the huge ones)
+    real = {p.name: admin(node, p.name, "info")["connections"] for _, p in inputs}
+    pubs = {}
+    for i, (_, p) in enumerate(inputs):
+        for src in real[p.name]:
+            assert admin(node, p.name, f"disconnect {src}")["ok"]
+        for src in ("/fuzz/huge:o", f"/fuzz/p{i}:o"):
+            assert admin(node, p.name, f"connect {src}")["ok"], p.name
+        pubs[p.name] = node.session.declare_publisher(names.data_key(node.namespace, f"/fuzz/p{i}:o"),
+                                                      congestion_control=zenoh.CongestionControl.BLOCK)
+    wait_until(lambda: all(pub.matching_status.matching for pub in pubs.values()), 30,
+               what="every fuzzed port subscribed to its fuzz source")
+    base = stable(node, app)
+
+    # phase 1: invalid payloads, then the huge ones: all dropped and counted, none received
+    t0 = time.monotonic()
+    for k in range(N_INVALID):
+        for _, p in inputs:
+            pubs[p.name].put(invalid[p.msg_type][k])
+    for payload in fuzz.huge_payloads():
+        node.session.put(names.data_key(node.namespace, "/fuzz/huge:o"), payload,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
+    n_huge = len(fuzz.huge_payloads())
+    after_invalid = settled(node, app, {p.name: N_INVALID + n_huge for _, p in inputs}, base)
+    t_invalid = time.monotonic() - t0
+
+    # phase 2: valid but odd messages: none dropped as bad
+    t0 = time.monotonic()
+    for k in range(N_ODD):
+        for _, p in inputs:
+            pubs[p.name].put(odd[p.msg_type][k])
+    after_odd = settled(node, app, {p.name: N_ODD for _, p in inputs}, after_invalid)
+    t_odd = time.monotonic() - t0
+    # one request left open on the annotator (a 320x240 frame), so that malformed answers reach the box checks
+    pubs["/annotator/ask:i"].put(encode(AnnotationRequest(request_id=OPEN_ID, image=Image.rgb(
+        np.zeros((240, 320, 3), np.uint8), seq=1, stamp=1.0))))
+
+    # the torso back where it was (odd joint targets moved it), then the real connections back
+    pubs["/r1sim/torso/cmd:i"].put(encode(Joints(names=[n for n in pose if n.startswith("torso_")],
+                                                 positions=[v for n, v in pose.items() if n.startswith("torso_")])))
+    for i, (_, p) in enumerate(inputs):
+        for src in ("/fuzz/huge:o", f"/fuzz/p{i}:o"):
+            assert admin(node, p.name, f"disconnect {src}")["ok"]
+        for src in real[p.name]:
+            assert admin(node, p.name, f"connect {src}")["ok"]
+    for pub in pubs.values():
+        pub.undeclare()
+
+    # every RPC port, in parallel (each server answers one line at a time), and the annotator's answers
+    t0 = time.monotonic()
+    with ThreadPoolExecutor(len(specs) + 1) as pool:
+        rpc_jobs = {s.rpc_port: pool.submit(fuzz_rpc, node, s.rpc_port, load_module_class(s.kind), 10 + i)
+                    for i, s in enumerate(specs.values())}
+        url = re.search(r"annotator: open (\S+)", (tmp_path / "modules.log").read_text()).group(1)
+        annotator = node.rpc_client("/annotator/rpc", timeout=30)
+        web_before = status(annotator)
+        answers = pool.submit(fuzz_answers, url).result()
+        rpc = {k: f.result() for k, f in rpc_jobs.items()}
+    t_rpc = time.monotonic() - t0
+    web_after = status(annotator)
+
+    # the table
+    rows = []
+    for spec, p in inputs:
+        a, b, c = base[p.name], after_invalid[p.name], after_odd[p.name]
+        inv = {k: b[k] - a[k] for k in COUNTERS}
+        od = {k: c[k] - b[k] for k in COUNTERS}
+        rows.append({"module": spec.name, "port": p.name, "type": p.msg_type.TYPE, "delivery": p.mode,
+                     "invalid_sent": N_INVALID + n_huge, "dropped_bad": inv["dropped_bad"],
+                     "overwritten": inv["overwritten"], "pending": inv["pending"], "received_invalid": inv["received"],
+                     "odd_sent": N_ODD, "odd_received": od["received"], "odd_overwritten": od["overwritten"],
+                     "odd_dropped_bad": od["dropped_bad"]})
+    restarts = {c.spec.name: c.restarts for c in app.children}
+    alive = {c.spec.name: c.proc.poll() is None for c in app.children}
+    log = (tmp_path / "modules.log").read_text()
+    tracebacks = log.count("Traceback")
+    table = ["| module | port | type | delivery | invalid sent | dropped_bad | overwritten | pending | "
+             "odd sent | odd received | crashes |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        table.append(f"| {r['module']} | `{r['port']}` | {r['type']} | {r['delivery']} | {r['invalid_sent']} | "
+                     f"{r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
+                     f"{r['odd_received'] + r['odd_overwritten']} | {0 if alive[r['module']] else 1} |")
+    table += ["", "| RPC port | lines tried | replied fail | other replies |", "|---|---|---|---|"]
+    for port, r in rpc.items():
+        table.append(f"| `{port}` | {r['tried']} | {r['tried'] - len(r['bad'])} | {len(r['bad'])} |")
+    refused = sum(1 for s in answers["statuses"] if 400 <= s < 500)
+    table += ["", f"annotator `POST /api/answer`: {answers['tried']} malformed answers, {refused} refused with a "
+              f"4xx; invalid phase {t_invalid:.1f} s, odd phase {t_odd:.1f} s, RPC and HTTP {t_rpc:.1f} s; "
+              f"restarts {sum(restarts.values())}, tracebacks in the modules' output {tracebacks}"]
+    (tmp_path / "fuzz_table.md").write_text("\n".join(table) + "\n")
+    (tmp_path / "fuzz_table.json").write_text(json.dumps({"ports": rows, "rpc": rpc, "answers": answers,
+                                                          "restarts": restarts}, indent=1, default=str))
+    print("\n" + "\n".join(table))
+
+    assert all(alive.values()) and not any(restarts.values()), (alive, restarts)
+    assert tracebacks == 0, [ln for ln in log.splitlines() if "Error" in ln or "Traceback" in ln][:40]
+    for r in rows:
+        assert r["received_invalid"] == 0, r
+        assert r["dropped_bad"] + r["overwritten"] + r["pending"] == r["invalid_sent"], r
+        assert r["odd_dropped_bad"] == 0, r
+    assert {k: r["bad"] for k, r in rpc.items() if r["bad"]} == {}
+    assert refused == answers["tried"], sorted(set(answers["statuses"]))
+    web = {k: web_after["web"]["refused"].get(k, 0) - web_before["web"]["refused"].get(k, 0)
+           for k in web_after["web"]["refused"]}
+    queue = {k: web_after["queue"]["refused"].get(k, 0) - web_before["queue"]["refused"].get(k, 0)
+             for k in web_after["queue"]["refused"]}
+    assert sum(web.values()) + sum(queue.values()) == answers["tried"], (web, queue)
+
+    # still does its job
+    after_replies = replies_naming(node, obj, blobs)
+    assert f"ok It is the {spoken}" in after_replies, after_replies
