@@ -66,7 +66,8 @@ def accepts(data: bytes | bytearray, msg_type: type[Message]) -> bool:
 def generate(strategy: st.SearchStrategy[T], n: int, seed: int = 0) -> list[T]:
     """``n`` examples of ``strategy``, the same ones on every run: hypothesis runs a property ``n`` times
     (derandomized, ``seed`` mixed in, no database, no shrinking) and keeps each draw. When the strategy has
-    fewer distinct values than ``n`` (hypothesis stops early), the draws repeat in order."""
+    fewer distinct values than ``n`` (hypothesis stops early), the draws repeat in order. Call it from one
+    thread at a time: hypothesis is not thread-safe (drawing in the sending threads broke with a SystemError)."""
     out: list[T] = []
 
     @settings(max_examples=n, derandomize=True, database=None, phases=[Phase.generate], deadline=None,

@@ -127,10 +127,9 @@ def stable(node, app):
     return wait_until(same, 60, 0.5, what="port counters settling once the real connections are off")
 
 
-def fuzz_rpc(node, rpc: str, cls, seed: int) -> dict:
-    """Every generated line to ``rpc``; the replies that are not a plain ``fail``."""
+def fuzz_rpc(node, rpc: str, lines: list[str]) -> dict:
+    """Every line to ``rpc``, then the non-UTF-8 payloads; the replies that are not a plain ``fail``."""
     client = node.rpc_client(rpc, timeout=30)
-    lines = fuzz.generate(fuzz.rpc_lines(cls), N_LINES, seed) + fuzz.long_lines()
     bad = []
     for line in lines:
         reply = client.call(line)
@@ -144,10 +143,9 @@ def fuzz_rpc(node, rpc: str, cls, seed: int) -> dict:
     return {"tried": len(lines) + len(fuzz.NON_UTF8), "bad": bad}
 
 
-def fuzz_answers(url: str) -> dict:
+def fuzz_answers(url: str, bodies: list[bytes]) -> dict:
     """Malformed answers to the annotator's ``POST /api/answer``: each must be refused with a 4xx."""
     base, token = re.match(r"(http://[^/]+)/\?token=(\S+)", url).groups()
-    bodies = fuzz.generate(fuzz.answer_bodies(OPEN_ID), N_ANSWERS, 7) + [b"{" * 70_000]
     statuses = []
     for body in bodies:
         req = urllib.request.Request(f"{base}/api/answer", data=body, method="POST",
@@ -178,6 +176,10 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     types = {p.msg_type for _, p in inputs}
     invalid = {t: fuzz.generate(fuzz.invalid_payloads(t), N_INVALID, 1) for t in types}
     odd = {t: fuzz.generate(fuzz.odd_payloads(t), N_ODD, 2) for t in types}
+    # drawn here, not in the sending threads: hypothesis is not thread-safe
+    lines = {s.rpc_port: fuzz.generate(fuzz.rpc_lines(load_module_class(s.kind)), N_LINES, 10 + i) + fuzz.long_lines()
+             for i, s in enumerate(specs.values())}
+    bodies = fuzz.generate(fuzz.answer_bodies(OPEN_ID), N_ANSWERS, 7) + [b"{" * 70_000]  # the last one: too big
     wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {obj}")
     assert status(manager)["last_reply"] == f"ok Excellent, now I know the {spoken}"
     before_replies = replies_naming(node, obj, blobs)
@@ -235,12 +237,11 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     # every RPC port, in parallel (each server answers one line at a time), and the annotator's answers
     t0 = time.monotonic()
     with ThreadPoolExecutor(len(specs) + 1) as pool:
-        rpc_jobs = {s.rpc_port: pool.submit(fuzz_rpc, node, s.rpc_port, load_module_class(s.kind), 10 + i)
-                    for i, s in enumerate(specs.values())}
+        rpc_jobs = {port: pool.submit(fuzz_rpc, node, port, port_lines) for port, port_lines in lines.items()}
         url = re.search(r"annotator: open (\S+)", (tmp_path / "modules.log").read_text()).group(1)
         annotator = node.rpc_client("/annotator/rpc", timeout=30)
         web_before = status(annotator)
-        answers = pool.submit(fuzz_answers, url).result()
+        answers = pool.submit(fuzz_answers, url, bodies).result()
         rpc = {k: f.result() for k, f in rpc_jobs.items()}
     t_rpc = time.monotonic() - t0
     web_after = status(annotator)
