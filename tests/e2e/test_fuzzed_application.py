@@ -54,6 +54,8 @@ N_ANSWERS = 1000
 TRAIN_FRAMES = 60
 OPEN_ID = "fuzz-open"  # the one request left open on the annotator, so answers reach the box checks
 COUNTERS = ("received", "dropped_bad", "overwritten", "pending")
+PACE_WAIT = 0.5  # s: the longest wait for a port's reader to take one payload
+PACE_IDLE = 3  # waits in a row after which a port's reader is taken as not reading in this state
 
 
 def manifest():
@@ -125,6 +127,38 @@ def stable(node, app):
         last[0] = now
         return now if ok else None
     return wait_until(same, 60, 0.5, what="port counters settling once the real connections are off")
+
+
+def consumed(node, port: str) -> int:
+    """Payloads ``port`` is done with: read (``received``), refused (``dropped_bad``) or skipped (``overwritten``)."""
+    info = admin(node, port, "info", timeout=10)
+    return info["received"] + info["dropped_bad"] + info["overwritten"]
+
+
+def paced_send(node, port: str, pub, payloads: list[bytes]) -> dict:
+    """Each payload once ``port`` is done with the one before, so that its reader decodes (and its handlers meet)
+    every payload rather than a newer one overwriting it unread, as sending at full speed does to a latest-only
+    port. A reader that has not taken a payload in ``PACE_WAIT`` s is not reading in this state: after
+    ``PACE_IDLE`` such waits in a row the rest go at once (counted ``overwritten``, as a skipped frame).
+    Returns the payloads sent paced and the seconds taken."""
+    t0, start, paced, idle = time.monotonic(), consumed(node, port), 0, 0
+    for k, payload in enumerate(payloads):
+        pub.put(payload)
+        if idle >= PACE_IDLE:
+            continue
+        deadline = time.monotonic() + PACE_WAIT
+        while (done := consumed(node, port) - start) < k + 1 and time.monotonic() < deadline:
+            time.sleep(0.003)
+        idle = 0 if done >= k + 1 else idle + 1
+        paced += 1
+    return {"paced": paced, "seconds": time.monotonic() - t0}
+
+
+def send_all(node, inputs, pubs, payloads: dict) -> dict[str, dict]:
+    """Every input port's payloads (``payloads[msg_type]``), paced, all ports at once (one thread each)."""
+    with ThreadPoolExecutor(len(inputs)) as pool:
+        jobs = {p.name: pool.submit(paced_send, node, p.name, pubs[p.name], payloads[p.msg_type]) for _, p in inputs}
+        return {name: job.result() for name, job in jobs.items()}
 
 
 def fuzz_rpc(node, rpc: str, lines: list[str]) -> dict:
@@ -202,9 +236,7 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # phase 1: invalid payloads, then the huge ones: all dropped and counted, none received
     t0 = time.monotonic()
-    for k in range(N_INVALID):
-        for _, p in inputs:
-            pubs[p.name].put(invalid[p.msg_type][k])
+    pacing = send_all(node, inputs, pubs, invalid)
     for payload in fuzz.huge_payloads():
         node.session.put(names.data_key(node.namespace, "/fuzz/huge:o"), payload,
                          congestion_control=zenoh.CongestionControl.BLOCK)
@@ -214,9 +246,7 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # phase 2: valid but odd messages: none dropped as bad
     t0 = time.monotonic()
-    for k in range(N_ODD):
-        for _, p in inputs:
-            pubs[p.name].put(odd[p.msg_type][k])
+    pacing_odd = send_all(node, inputs, pubs, odd)
     after_odd = settled(node, app, {p.name: N_ODD for _, p in inputs}, after_invalid)
     t_odd = time.monotonic() - t0
     # one request left open on the annotator (a 320x240 frame), so that malformed answers reach the box checks
@@ -256,17 +286,19 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
                      "invalid_sent": N_INVALID + n_huge, "dropped_bad": inv["dropped_bad"],
                      "overwritten": inv["overwritten"], "pending": inv["pending"], "received_invalid": inv["received"],
                      "odd_sent": N_ODD, "odd_received": od["received"], "odd_overwritten": od["overwritten"],
-                     "odd_dropped_bad": od["dropped_bad"]})
+                     "odd_dropped_bad": od["dropped_bad"], "paced": pacing[p.name]["paced"],
+                     "paced_s": round(pacing[p.name]["seconds"], 1), "odd_paced": pacing_odd[p.name]["paced"]})
     restarts = {c.spec.name: c.restarts for c in app.children}
     alive = {c.spec.name: c.proc.poll() is None for c in app.children}
     log = (tmp_path / "modules.log").read_text()
     tracebacks = log.count("Traceback")
-    table = ["| module | port | type | delivery | invalid sent | dropped_bad | overwritten | pending | "
-             "odd sent | odd received | crashes |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    table = ["| module | port | type | delivery | invalid sent | paced | dropped_bad | overwritten | pending | "
+             "odd sent | paced | received | overwritten | crashes |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         table.append(f"| {r['module']} | `{r['port']}` | {r['type']} | {r['delivery']} | {r['invalid_sent']} | "
-                     f"{r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
-                     f"{r['odd_received'] + r['odd_overwritten']} | {0 if alive[r['module']] else 1} |")
+                     f"{r['paced']} | {r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
+                     f"{r['odd_paced']} | {r['odd_received']} | {r['odd_overwritten']} | "
+                     f"{0 if alive[r['module']] else 1} |")
     table += ["", "| RPC port | lines tried | replied fail | other replies |", "|---|---|---|---|"]
     for port, r in rpc.items():
         table.append(f"| `{port}` | {r['tried']} | {r['tried'] - len(r['bad'])} | {len(r['bad'])} |")
