@@ -60,22 +60,22 @@ class AnnotationJournal:
     Not thread-safe: the caller holds the refinement session's lock.
     """
 
-    def __init__(self, path: str | os.PathLike[str], round_id: str | None = None) -> None:
+    def __init__(self, path: str | os.PathLike[str], round_id: str | None = None, resume: bool = False) -> None:
+        """``resume``: append to the journal of round ``round_id`` already at ``path`` (recovered at start-up)
+        instead of starting one."""
         self.path = Path(path)
+        self.records = 0  # appended by this object
+        if resume:
+            if round_id is None:
+                raise ValueError("resuming a journal needs its round id")
+            self.round_id = round_id
+            self._file: BinaryIO | None = open(self.path, "ab")
+            return
         self.round_id = round_id or uuid.uuid4().hex
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: BinaryIO | None = open(self.path, "wb")
+        self._file = open(self.path, "wb")
         self._file.write(MAGIC + json.dumps({"round": self.round_id}).encode() + b"\n")
         self._sync()
-        self.records = 0
-
-    @classmethod
-    def resume(cls, path: str | os.PathLike[str], round_id: str) -> AnnotationJournal:
-        """The journal of round ``round_id`` already at ``path`` (recovered at start-up), to append to."""
-        journal = cls.__new__(cls)
-        journal.path, journal.round_id, journal.records = Path(path), round_id, 0
-        journal._file = open(journal.path, "ab")
-        return journal
 
     def append(self, image_seq: int, image: np.ndarray, boxes: np.ndarray, labels: list[str],
                annotator: str) -> None:

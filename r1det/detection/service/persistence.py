@@ -61,9 +61,9 @@ def recover(detector: OnlineDetector, store: ModelStore, capacity: int) -> tuple
     if detector.meta.get(ROUND_KEY) == contents.round_id or not contents.records:
         path.unlink()
         return None, {**info, "applied": "already" if contents.records else "empty"}
-    session = RefinementSession(capacity, AnnotationJournal.resume(path, contents.round_id), recovered=True)
+    session = RefinementSession(capacity, AnnotationJournal(path, contents.round_id, resume=True), recovered=True)
     refused = [r.image_seq for r in contents.records
-               if session.annotate(r.image_seq, r.boxes, r.labels, r.image, r.annotator, journal=False)]
+               if session.restore(r.image_seq, r.boxes, r.labels, r.image, r.annotator)]
     log.warning("recovered %d annotations of refinement round %s from %s (%d torn, %d refused); updating the "
                 "model with them", len(contents.records), contents.round_id, path, contents.torn, len(refused))
     return session, {**info, "refused": len(refused), "applied": "now"}

@@ -93,11 +93,20 @@ class RefinementSession:
             self._offered.put(seq, image)
 
     def annotate(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None = None,
-                 annotator: str = "", journal: bool = True) -> str | None:
+                 annotator: str = "") -> str | None:
         """Boxes [K, 4] (xyxy pixels) and K labels for frame ``image_seq`` (its image given, or one offered),
-        given by ``annotator``. None if kept (written to the journal first, unless ``journal`` is False: a
-        recovered one), else why not (one of :data:`REFUSALS`). A frame annotated again replaces its
-        annotation."""
+        given by ``annotator``. None if kept (written to the journal first), else why not (one of
+        :data:`REFUSALS`). A frame annotated again replaces its annotation."""
+        return self._keep(image_seq, boxes, labels, image, annotator, journal=True)
+
+    def restore(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray,
+                annotator: str) -> str | None:
+        """An annotation read back from the journal at start-up: kept as :meth:`annotate` keeps one, without
+        journalling it again. None if kept, else why not."""
+        return self._keep(image_seq, boxes, labels, image, annotator, journal=False)
+
+    def _keep(self, image_seq: int, boxes: np.ndarray, labels: list[str], image: np.ndarray | None,
+              annotator: str, journal: bool) -> str | None:
         with self._lock:
             if image is None:
                 image = self._offered.get(image_seq)
