@@ -232,6 +232,8 @@ class AnnotatorModule(Module):
                 return "fail usage: withdraw <request_id>|all"
             which = str(words[1])
             gone = self.queue.withdraw(None if which == "all" else which)
+            if which != "all" and not gone:
+                return f"fail no open request {which}; open: {json.dumps(list(self.queue.pending))}"
             for rid in gone:
                 self.server.withdraw(rid, "withdrawn by the robot")
             return "ok withdrew " + json.dumps(gone)

@@ -411,6 +411,7 @@ def test_the_live_viewer_shows_the_latest_frame_with_its_detections_and_speech(a
     page.click("#tab-queue")
     origin(page, "l-1")                                                # laid out when shown: zoomed 2x
     assert app.rpc.call("withdraw l-1") == 'ok withdrew ["l-1"]'
+    assert app.rpc.call("withdraw l-1") == "fail no open request l-1; open: []"  # a mistyped or ended id
     page.context.close()
 
 
