@@ -169,8 +169,8 @@ class GazeModule(Module):
         if cmd not in ("track-blob", "look", "look-around", "home", "stop"):
             return None
         if cmd == "look":
-            if len(words) != 2:
-                return "fail usage: look <label>"
+            if len(words) != 2 or not isinstance(words[1], str):
+                return "fail usage: look <label> (one word: a class the detector knows)"
             self.set_mode("look", str(words[1]))
             return f"ok looking at {self.label}"
         if len(words) != 1:

@@ -81,6 +81,8 @@ def test_rpc_errors_and_look_around(procs, node):
     gaze = node.rpc_client("/gaze/rpc", timeout=10)
     cmd = node.in_port("/t/cmd:i", Joints, connect=["/gaze/cmd:o"])
     assert gaze.call("look").startswith("fail usage: look <label>")
+    assert gaze.call("look (mug_3 mug_4)").startswith("fail usage: look <label> (one word")  # a list, no label
+    assert gaze.call("look 5").startswith("fail usage: look <label> (one word")
     assert gaze.call("home now").startswith("fail usage: home")
     assert gaze.call("fly").startswith("fail unknown command 'fly'")
     assert gaze.call("set gain 0.5") == "ok gain = 0.5" and gaze_status(gaze)["config"]["gain"] == 0.5
