@@ -80,7 +80,8 @@ def robot_summary(status: dict[str, Any]) -> dict[str, Any]:
     state = status["state"]
     if not isinstance(state, str):
         raise ValueError(f"state must be a name, got {state!r}")
-    exploration = status.get("exploration") or {}
+    # the manager keeps the last exploration's progress after it ends: shown only while exploring
+    exploration = (status.get("exploration") or {}) if state == "weakly_supervised_train" else {}
     return {"state": state, "step": exploration.get("step"), "steps": exploration.get("steps"),
             "paused": status.get("paused")}
 

@@ -24,6 +24,8 @@ def test_the_real_libraries_replies_are_summarised():
                  "exploration": {"step": 3, "steps": 12, "name": "table"}}
     assert robot_summary(exploring) == {"state": "weakly_supervised_train", "step": 3, "steps": 12,
                                         "paused": "no_tracks"}
+    ended = {**exploring, "state": "inference", "paused": None}  # the manager keeps the last progress
+    assert robot_summary(ended) == {"state": "inference", "step": None, "steps": None, "paused": None}
     assert selector_summary(Selector().stats()) == {"seen": 0, "asked": 0, "self_labelled": 0}
     assert tracker_summary(AnnotationTracker().stats()) == {"answered": 0, "to_human": 0}
 
