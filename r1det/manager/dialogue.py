@@ -130,6 +130,8 @@ class DialogueConfig:
             many seconds (else the frame is answered by the centre rule).
         min_blob_overlap: a detection lies on the blob box when their intersection covers this much of the
             smaller box (:func:`r1det.manager.scene.blob_detection`).
+        startup_check: seconds after start during which the manager asks the detector (once it answers)
+            whether a predecessor left a teaching or an exploration running (see :meth:`Dialogue.poll`).
     """
 
     width: int = 320
@@ -143,6 +145,7 @@ class DialogueConfig:
     update_timeout: float = 600.0
     blob_gap: float = 0.5
     min_blob_overlap: float = MIN_BLOB_OVERLAP
+    startup_check: float = 30.0
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
@@ -154,6 +157,8 @@ class DialogueConfig:
             raise ValueError(f"max_poll_failures must be >= 1, got {self.max_poll_failures}")
         if self.update_timeout <= 0 or self.blob_gap < 0 or not 0 < self.min_blob_overlap <= 1:
             raise ValueError("update_timeout must be > 0 s, blob_gap >= 0 s and min_blob_overlap in (0, 1]")
+        if self.startup_check < 0:
+            raise ValueError(f"startup_check must be >= 0 s, got {self.startup_check}")
 
 
 BUSY_STATES = ("supervised_train", "weakly_supervised_train", "refinement_update")
@@ -201,10 +206,13 @@ class Dialogue:
         self.training: str | None = None           # label being learned in Supervised train
         self.known: list[str] | None = None        # the detector's classes, once seen
         self.spoken: deque[str] = deque(maxlen=100)  # said but not yet taken by the module
+        self.said: deque[str] = deque(maxlen=10)     # the last sentences said (in ``status``)
         self.warnings: deque[str] = deque(maxlen=10)
         self.last_reply: Reply | None = None
         self._reply: Reply | None = None
         self._since = clock()
+        self._created = clock()                    # a detector state older than this was entered for a predecessor
+        self._checked = False                      # the start-up check of the detector's state is done
         self._last_poll = float("-inf")
         self._poll_failures = 0
         # refinement: started peers, their poll failures, the tracker's pause, the explorer's progress, the update
@@ -255,6 +263,7 @@ class Dialogue:
             if before == "inference":  # a restart while idle spoils nothing: watch from here
                 self._busy_since = self.clock()
                 self._restarted.clear()
+                self._checked = True  # the detector's state is this manager's own from now on
         if quiet and self._reply is None:
             return Reply(True, "")
         return self._say(self._reply or Reply(True, "ok"))
@@ -287,13 +296,18 @@ class Dialogue:
 
     def poll(self) -> None:
         """Periodic work: in a training state, ask the detector whether it is done (see module doc); while
-        exploring, also one refinement peer (round robin) whether it is still there."""
-        if self.state not in BUSY_STATES:
+        exploring, also one refinement peer (round robin) whether it is still there. Right after start, in
+        inference, the start-up check instead (:meth:`_check_unfinished`)."""
+        busy = self.state in BUSY_STATES
+        if not busy and self._checked:
             return
         now = self.clock()
         if now - self._last_poll < self.config.poll_period:
             return
         self._last_poll = now
+        if not busy:
+            self._check_unfinished(now)
+            return
         if self.state == "supervised_train" and now - self._since > self.config.train_timeout:
             self.warnings.append(f"training {self.training} took over {self.config.train_timeout:g} s")
             self.fire("training_finished", last_trained="")
@@ -333,6 +347,30 @@ class Dialogue:
             self.fire("refinement_finished", outcome=out.kind, images=str(out.images),
                       human="" if out.human is None else str(out.human), why=out.why)
 
+    def _check_unfinished(self, now: float) -> None:
+        """Once, at start-up: a teaching or an exploration the detector began before this manager started was
+        left by a manager that died (killed, crashed; the launcher restarted this one). Nobody watches it now,
+        so the robot ends it safely and says so: an exploration is stopped and the model updated with what it
+        gathered (``orphaned_refinement``), a teaching cancelled (``orphaned_teaching``). Asked every poll until
+        the detector answers, for ``startup_check`` seconds; a detector without ``state_since`` is left alone."""
+        if now - self._created > self.config.startup_check:
+            self._checked = True
+            return
+        try:
+            info = self._detector_status()
+        except (ServiceError, ValueError):
+            return  # not up yet: asked again at the next poll
+        self._checked = True
+        since = info.get("state_since")
+        if not isinstance(since, (int, float)) or since >= self._created:
+            return
+        if info.get("state") == "refine":
+            self.fire("orphaned_refinement")
+        elif info.get("state") == "train":
+            collecting = info.get("collecting")
+            label = collecting.get("label") if isinstance(collecting, dict) else None
+            self.fire("orphaned_teaching", label=str(label or "object"))
+
     def _note_refinement(self, info: dict) -> None:
         """Keep the detector's last update record and error: what "newer" is measured against."""
         if "last_refinement" in info:
@@ -365,7 +403,8 @@ class Dialogue:
     def status(self) -> dict:
         return {"state": self.state, "training": self.training, "known": self.known,
                 "last_reply": None if self.last_reply is None else self.last_reply.line,
-                "warnings": list(self.warnings), "paused": self.paused, "exploration": self.exploration,
+                "said": list(self.said), "warnings": list(self.warnings), "paused": self.paused,
+                "exploration": self.exploration,
                 "refine_events": dict(self.refine_events)}
 
     # ------------------------------------------------------------ helpers
@@ -378,6 +417,7 @@ class Dialogue:
 
     def _say(self, reply: Reply) -> Reply:
         self.spoken.append(reply.text)
+        self.said.append(reply.text)
         self.last_reply = reply
         return reply
 
@@ -526,6 +566,16 @@ class Dialogue:
 
     def finish_on_peer_restarted(self, module: str = "", **_) -> None:
         self._finish(self.phrase("peer_restarted", module=module))
+
+    def finish_orphaned_refinement(self, **_) -> None:
+        """Restarted while a predecessor's exploration runs: ended like any other (peers stopped, the update)."""
+        self._finish(self.phrase("restarted_exploring"))
+
+    def cancel_orphaned_teaching(self, label: str = "", **_) -> None:
+        """Restarted while a predecessor's teaching runs: the detector stops collecting, the head goes home."""
+        self._ask("detector", "cancel", required=False)
+        self._ask("gaze", "home", required=False)
+        self._ok("restarted_training", label)
 
     def abandon_training(self, module: str = "", **_) -> None:
         """A module the teaching needs restarted (killed, crashed): the detector stops collecting, the head

@@ -12,8 +12,9 @@ state, the others keep running, and nothing the detector acknowledged is lost.
   detector, mid-round: every annotation it acknowledged (``annotations_total`` before the kill) is in its
   journal, and the restarted detector updates its model with them (``recovered``).
 
-The manager itself is not killed here: a restarted manager starts in inference and does not yet stop an
-exploration its predecessor started (docs/reliability.md)."""
+- The manager, mid-round: the restarted manager finds the detector refining since before it started, stops
+  the exploration its predecessor began ("I restarted while exploring the table, ...") and has the model
+  updated with what was gathered."""
 from __future__ import annotations
 
 import signal
@@ -81,7 +82,7 @@ def hear(port, heard: list[str], text: str, budget: float) -> None:
                what=f"the robot saying {text!r} (said: {heard})")
 
 
-@hang_guard(objects=4, waits=6 * RESTART_BUDGET + 3 * EXPLORE_BUDGET + 3 * FLOW_BUDGET)
+@hang_guard(objects=4, waits=7 * RESTART_BUDGET + 5 * EXPLORE_BUDGET + 3 * FLOW_BUDGET)
 def test_killed_modules_are_restarted_and_the_robot_stops_safely(app, node):
     watcher = Watcher(app)
     try:
@@ -164,5 +165,20 @@ def run(app, node) -> None:
     assert st["recovered"]["annotations"] >= 5 and st["recovered"]["annotations"] >= acknowledged, st["recovered"]
     assert st["last_refinement"]["recovered"] is True and not st["last_refinement"]["error"], st["last_refinement"]
     assert status(manager)["state"] == "inference"
+
+    # the manager dies mid-round: nobody watches the exploration; the restarted manager ends it and updates
+    before, total = status(detector)["last_refinement"], status(detector)["refine"]["annotations_total"]
+    assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
+    wait_until(lambda: status(detector)["refine"]["annotations_total"] > total, EXPLORE_BUDGET, 0.2,
+               what="annotations of this round reaching the detector")
+    back(app, "manager", kill(app, "manager"))
+    st = wait_until(lambda: (s := status(manager))["state"] == "inference" and s["said"][-1:] != [] and s,
+                    EXPLORE_BUDGET, 0.5, what="the restarted manager ending the exploration and the update")
+    assert st["said"][0].startswith("I restarted while exploring the table, so I stopped exploring"), st["said"]
+    last = status(detector)["last_refinement"]
+    assert last != before and last["images"] > 0 and not last["error"], last
+    assert st["said"][-1].startswith(f"I updated my model with {last['images']} new images"), st["said"]
+    explorer = status(node.rpc_client("/exploration/rpc", timeout=30))
+    assert explorer["state"] not in ("moving", "holding", "paused"), explorer  # stopped by the new manager
     assert all(c.state == "running" for c in app.children), app.status_table()
 

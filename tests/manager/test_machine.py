@@ -15,7 +15,7 @@ IN, S, W, R = "inference", "supervised_train", "weakly_supervised_train", "refin
 EVENTS = ["train", "forget", "forget_all", "explore", "stop_refinement", "what_is_this", "where_is",
           "look_at", "look_around", "go_home", "goodbye", "training_finished", "refinement_finished",
           "detector_lost", "exploration_finished", "exploration_failed", "peer_lost", "tracker_paused",
-          "tracker_resumed", "annotation_unanswered", "peer_restarted"]
+          "tracker_resumed", "annotation_unanswered", "peer_restarted", "orphaned_refinement", "orphaned_teaching"]
 #: annotation by voice: in every state the sentence goes to the web page and the robot says so
 ANNOTATE_EVENTS = ["annotate_select", "annotate_label", "annotate_add", "annotate_delete", "annotate_done"]
 REFINEMENT_EVENTS = ["exploration_finished", "exploration_failed", "peer_lost", "tracker_paused", "tracker_resumed",
@@ -26,7 +26,8 @@ TABLE = {
          "stop_refinement": (IN, False), "what_is_this": (IN, True), "where_is": (IN, True), "look_at": (IN, True),
          "look_around": (IN, True), "go_home": (IN, True), "goodbye": (IN, True), "training_finished": (IN, False),
          "refinement_finished": (IN, False), "detector_lost": (IN, False),
-         **{e: (IN, False) for e in REFINEMENT_EVENTS}, "peer_restarted": (IN, True)},
+         **{e: (IN, False) for e in REFINEMENT_EVENTS}, "peer_restarted": (IN, True),
+         "orphaned_refinement": (R, True), "orphaned_teaching": (IN, True)},
     S: {**{e: (S, False) for e in EVENTS}, "training_finished": (IN, True), "detector_lost": (IN, False),
         "peer_restarted": (IN, True)},
     W: {**{e: (W, False) for e in EVENTS}, "stop_refinement": (R, True), "exploration_finished": (R, True),

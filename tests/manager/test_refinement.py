@@ -338,3 +338,63 @@ def test_a_module_restarted_under_a_teaching_stops_it_and_the_robot_says_why(pee
     assert d.state == "inference" and d.training is None
     assert d.last_reply.text == f"The {peer} restarted, so I stopped learning the mug"
     assert ("detector", "cancel") in s.commands() and ("gaze", "home") in s.commands()
+
+
+def test_a_restarted_manager_ends_the_exploration_its_predecessor_left_running():
+    """Killed mid-exploration and restarted, the manager finds the detector refining since before it started:
+    it stops the explorer, the selector and the tracker, asks for the update and says why, once."""
+    r = Rig()
+    d, s = r.d, r.services
+    s.absent.add("detector")  # not up yet: asked again at the next poll
+    r.tick()
+    assert d.state == "inference" and not s.commands()
+    s.absent.clear()
+    s.detector_status = {**REFINING, "state_since": r.clock.t - 60}  # refining for the manager that died
+    s.replies[("detector", "stop refinement")] = UPDATING
+    r.tick()
+    assert d.state == "refinement_update" and s.commands() == STOP
+    assert d.last_reply.text == ("I restarted while exploring the table, so I stopped exploring; I keep the 12 "
+                                 "annotated images gathered so far and update my model with them")
+    s.detector_status = DONE
+    r.tick()
+    assert d.state == "inference" and d.last_reply.text.startswith("I updated my model with 12 new images")
+    s.calls.clear()
+    r.tick(3)
+    assert s.calls == []  # checked once: no more polls while idle
+
+
+@pytest.mark.parametrize("detector", [
+    {"state": "inference", "state_since": 900.0},        # nothing was left running
+    {"state": "refine", "state_since": 1000.5},          # refining since after this manager started: not orphaned
+    {"state": "refine"},                                 # a detector that does not say since when: left alone
+])
+def test_the_start_up_check_leaves_alone_what_is_not_a_predecessors_work(detector):
+    r = Rig()
+    r.services.detector_status = {**REFINING, **detector} if detector["state"] == "refine" else detector
+    r.tick(3)
+    assert r.d.state == "inference" and r.services.commands() == [] and r.d.last_reply is None
+
+
+def test_a_restarted_manager_cancels_the_teaching_its_predecessor_left_running():
+    r = Rig()
+    s = r.services
+    s.detector_status = {"state": "train", "state_since": r.clock.t - 5,
+                         "collecting": {"label": "mug_3", "have": 40, "need": 150}}
+    r.tick()
+    assert r.d.state == "inference" and s.commands() == [("detector", "cancel"), ("gaze", "home")]
+    assert r.d.last_reply.text == "I restarted while learning the mug 3, so I stopped; show it to me again"
+
+
+def test_the_start_up_check_gives_up_after_startup_check_seconds_and_a_command_ends_it():
+    r = Rig(startup_check=2.0)
+    r.services.absent.add("detector")
+    r.tick(5)  # 3 s: given up
+    r.services.absent.clear()
+    r.services.detector_status = {**REFINING, "state_since": 0.0}
+    r.tick(2)
+    assert r.d.state == "inference" and r.services.commands() == []
+    r2 = Rig()
+    r2.services.detector_status = {"state": "train", "state_since": 0.0}  # taught by this manager, at once
+    assert r2.d.handle("have a look at this mug").ok
+    r2.tick()
+    assert r2.d.state == "supervised_train" and ("detector", "cancel") not in r2.services.commands()

@@ -407,7 +407,8 @@ class DetectorService:
         with self._lock:
             t, r = self._teaching, self._refinement
             out: dict[str, Any] = {
-                "state": self._states.report, "last_trained": self.last_trained, "last_error": self.last_error,
+                "state": self._states.report, "state_since": round(self._states.since, 3),
+                "last_trained": self.last_trained, "last_error": self.last_error,
                 "collecting": None if t is None else t.status(self.clock),
                 "busy": self._job.kind if self._job is not None else "refine" if self._closing is not None else None,
                 "frames_in": self.frames_in, "frames_scored": self.frames_scored,

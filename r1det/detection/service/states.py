@@ -9,6 +9,8 @@ under its own lock.
 """
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,8 +100,10 @@ class DetectorStates:
         spec: the states (default: the shipped file).
     """
 
-    def __init__(self, spec: DetectorSpec | None = None) -> None:
+    def __init__(self, spec: DetectorSpec | None = None, clock: Callable[[], float] = time.time) -> None:
         self.spec = spec or DetectorSpec.load()
+        self.clock = clock
+        self.since = clock()  # when the reported state last changed (``time.time()``: other processes compare it)
         self._facts = _Facts()
         m = self.spec.machine
         self._machine = Machine(model=self._facts, states=list(m.states), transitions=[dict(t) for t in m.transitions],
@@ -138,5 +142,8 @@ class DetectorStates:
         """Take ``event`` if :meth:`refusal` allows it (the state may change); returns the refusal or None."""
         text = self.refusal(event, label, **facts)
         if text is None:
+            before = self.report
             self._facts.trigger(event, **facts)  # type: ignore[attr-defined]
+            if self.report != before:
+                self.since = self.clock()
         return text

@@ -8,6 +8,7 @@ import pytest
 
 from r1det.detection.service.states import COMMANDS, EVENTS, DetectorSpec, DetectorStates
 from r1det.manager import dialogue
+from tests.helpers import Clock
 
 TRAIN = "busy: learning mug; wait until the state is inference"
 UPDATE = "busy: refine in progress; wait until the state is inference"
@@ -125,3 +126,21 @@ def test_file_checks():
     with pytest.raises(ValueError, match="guards"):
         DetectorSpec.from_dict({**raw, "transitions": raw["transitions"] + [
             {"trigger": "list", "source": "train", "internal": True, "conditions": ["is_sunny"]}]})
+
+
+def test_state_since_moves_when_the_reported_state_changes_only():
+    """``state_since`` (status) lets a restarted manager tell its predecessor's work from its own."""
+    clock = Clock(50.0)
+    s = DetectorStates(clock=clock)
+    assert s.since == 50.0
+    clock.t = 60.0
+    s.fire("start_refinement", "mug", **FACTS)
+    assert s.report == "refine" and s.since == 60.0
+    clock.t = 70.0
+    s.fire("start_refinement", "mug", **FACTS)  # refine -> refine: the same round goes on
+    assert s.since == 60.0
+    assert s.fire("train", "mug", **FACTS) is not None and s.since == 60.0  # refused: nothing moves
+    s.fire("stop_refinement", "mug", **FACTS)
+    assert s.state == "refine_update" and s.report == "refine" and s.since == 60.0  # reported as refine still
+    s.fire("finished", "mug", **FACTS)
+    assert s.report == "inference" and s.since == 70.0
