@@ -312,8 +312,8 @@ def plot(res: dict[str, Any], path: str | Path) -> None:
 
 def format_report(res: dict[str, Any]) -> str:
     sm, cfg = res["summary"], res["config"]
-    lines = [f"r1det soak: the demo application, the {res['object']} learned, streaming {sm['measured_s']:.0f} s after a "
-             f"{cfg['warmup']:g}-minute warm-up; first and last {sm['span_s']:.0f} s compared", "",
+    lines = [f"r1det soak: the demo application, the {res['object']} learned, streaming {sm['measured_s']:.0f} s "
+             f"after a {cfg['warmup']:g}-minute warm-up; first and last {sm['span_s']:.0f} s compared", "",
              "| process | RSS first (MiB) | RSS last (MiB) | growth |", "|---|---|---|---|"]
     for name, m in sorted(sm["memory"].items(), key=lambda kv: -kv[1]["first_mib"]):
         lines.append(f"| {name} | {m['first_mib']:.1f} | {m['last_mib']:.1f} | {100 * m['growth']:+.2f} % |")

@@ -293,7 +293,7 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     log = (tmp_path / "modules.log").read_text()
     tracebacks = log.count("Traceback")
     table = ["| module | port | type | delivery | invalid sent | paced | dropped_bad | overwritten | pending | "
-             "odd sent | paced | received | overwritten | crashes |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "odd sent | paced | received | overwritten | crashes |", "|---" * 14 + "|"]
     for r in rows:
         table.append(f"| {r['module']} | `{r['port']}` | {r['type']} | {r['delivery']} | {r['invalid_sent']} | "
                      f"{r['paced']} | {r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
