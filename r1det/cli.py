@@ -48,6 +48,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
                                    '"what is this" on the test objects taught from blob boxes'),
     ("bench", "tracker"): Delegated("r1det.bench.tracker:main",
                                     "every OpenCV tracker as the annotation tracker on table-top sequences"),
+    ("bench", "journal"): Delegated("r1det.bench.journal:main",
+                                    "what journalling an annotation costs (write + fsync per annotation)"),
     ("bench", "soak"): Delegated("r1det.bench.soak:main",
                                  "the whole application streaming for minutes: memory, frames/s, latency"),
     ("bench", "selector"): Delegated("r1det.bench.selector:main",
