@@ -136,7 +136,13 @@ def run(app, node) -> None:
     wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {second}")
     assert status(detector)["classes"] == [first, second]
 
-    # an exploration each: a module dies mid-round, the robot says which and updates with what it gathered
+    # an exploration each: a module dies mid-round, the robot says which and updates with what it gathered.
+    # A refinement peer missing from max_poll_failures polls in a row is "lost" (a watched one, like the blobber,
+    # may be absent): whether the tracker is back before that depends on the machine's load (its restart took
+    # 11 s on a busy machine, 3 polls 3.6 s), so here the manager waits for it; each sentence is pinned by the
+    # library tests (tests/manager/test_refinement.py)
+    failures = manager.ask("get max_poll_failures")
+    assert manager.call("set max_poll_failures 1000") == "ok max_poll_failures = 1000"
     assert sim.call(f"scene table {GROUP} A").startswith("ok")
     for name, spoken_name in (("blobber", "blobber"), ("AnnotationsPropagator", "tracker")):
         before, total = status(detector)["last_refinement"], status(detector)["refine"]["annotations_total"]
@@ -149,6 +155,7 @@ def run(app, node) -> None:
         last = status(detector)["last_refinement"]
         assert last != before and last["images"] > 0 and not last["error"], last
         hear(speak, heard, f"I updated my model with {last['images']} new images", 10)
+    assert manager.call(f"set max_poll_failures {failures}") == f"ok max_poll_failures = {failures}"
 
     # the detector dies mid-round: what it acknowledged was journalled, and the restarted one applies it
     total = status(detector)["refine"]["annotations_total"]
