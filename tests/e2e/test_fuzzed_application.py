@@ -16,6 +16,8 @@ a fuzz source of its own, then it gets
   are no JPEG, extreme joint targets, Bottles of the wrong arity) that the module's handlers must survive:
   none ``dropped_bad``, all received, overwritten or pending.
 
+Each port's payloads go at ``PACE_RATE`` a second, so that its reader decodes them rather than skip them; a
+port its module reads only in another mode (``READ_IN_MODE``) gets them once more with the module in that mode.
 Then its real connections come back. Per RPC port: ``N_LINES`` generated lines, the ``long_lines`` and the
 ``NON_UTF8`` payloads, each answered ``fail ...`` (never silence, never ``fail internal error``). The annotator's
 ``POST /api/answer`` gets ``N_ANSWERS`` malformed answers, each refused with a 4xx and counted in its ``status``.
@@ -54,8 +56,10 @@ N_ANSWERS = 1000
 TRAIN_FRAMES = 60
 OPEN_ID = "fuzz-open"  # the one request left open on the annotator, so answers reach the box checks
 COUNTERS = ("received", "dropped_bad", "overwritten", "pending")
-PACE_WAIT = 0.5  # s: the longest wait for a port's reader to take one payload
-PACE_IDLE = 3  # waits in a row after which a port's reader is taken as not reading in this state
+#: input ports their module reads only in another mode than the test's (the gaze reads its detections only in
+#: ``look``): port -> (RPC port, the command into that mode, the command back); fuzzed again in that mode
+READ_IN_MODE = {"/gaze/dets:i": ("/gaze/rpc", "look {obj}", "track-blob")}
+PACE_RATE = 25.0  # payloads a second to each port: about what a module reading once per update (20-30 Hz) reads
 
 
 def manifest():
@@ -129,36 +133,18 @@ def stable(node, app):
     return wait_until(same, 60, 0.5, what="port counters settling once the real connections are off")
 
 
-def consumed(node, port: str) -> int:
-    """Payloads ``port`` is done with: read (``received``), refused (``dropped_bad``) or skipped (``overwritten``)."""
-    info = admin(node, port, "info", timeout=10)
-    return info["received"] + info["dropped_bad"] + info["overwritten"]
-
-
-def paced_send(node, port: str, pub, payloads: list[bytes]) -> dict:
-    """Each payload once ``port`` is done with the one before, so that its reader decodes (and its handlers meet)
-    every payload rather than a newer one overwriting it unread, as sending at full speed does to a latest-only
-    port. A reader that has not taken a payload in ``PACE_WAIT`` s is not reading in this state: after
-    ``PACE_IDLE`` such waits in a row the rest go at once (counted ``overwritten``, as a skipped frame).
-    Returns the payloads sent paced and the seconds taken."""
-    t0, start, paced, idle = time.monotonic(), consumed(node, port), 0, 0
-    for k, payload in enumerate(payloads):
-        pub.put(payload)
-        if idle >= PACE_IDLE:
-            continue
-        deadline = time.monotonic() + PACE_WAIT
-        while (done := consumed(node, port) - start) < k + 1 and time.monotonic() < deadline:
-            time.sleep(0.003)
-        idle = 0 if done >= k + 1 else idle + 1
-        paced += 1
-    return {"paced": paced, "seconds": time.monotonic() - t0}
-
-
-def send_all(node, inputs, pubs, payloads: dict) -> dict[str, dict]:
-    """Every input port's payloads (``payloads[msg_type]``), paced, all ports at once (one thread each)."""
-    with ThreadPoolExecutor(len(inputs)) as pool:
-        jobs = {p.name: pool.submit(paced_send, node, p.name, pubs[p.name], payloads[p.msg_type]) for _, p in inputs}
-        return {name: job.result() for name, job in jobs.items()}
+def send_paced(inputs, pubs, payloads: dict) -> float:
+    """Payload ``k`` of ``payloads[msg_type]`` to every input port at ``k / PACE_RATE`` s (all ports at once);
+    returns the seconds taken. Paced so that the readers decode (and the handlers meet) the payloads: sent
+    at full speed, a latest-only port skips nearly all of them unread, a newer one overwriting each (counted
+    ``overwritten``, as a camera's skipped frames); a reader slower than the pace still skips some."""
+    n = len(next(iter(payloads.values())))
+    t0 = time.monotonic()
+    for k in range(n):
+        time.sleep(max(0.0, t0 + k / PACE_RATE - time.monotonic()))
+        for _, p in inputs:
+            pubs[p.name].put(payloads[p.msg_type][k])
+    return time.monotonic() - t0
 
 
 def fuzz_rpc(node, rpc: str, lines: list[str]) -> dict:
@@ -192,7 +178,7 @@ def fuzz_answers(url: str, bodies: list[bytes]) -> dict:
     return {"tried": len(bodies), "statuses": statuses}
 
 
-@hang_guard(objects=1, waits=2 * 60 + 3 * 120 + 2 * 60 + 2 * 30)
+@hang_guard(objects=1, waits=2 * 60 + 3 * 120 + 2 * 60 + 2 * 30 + 2 * (N_INVALID + N_ODD) / PACE_RATE + 4 * 120)
 def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_path):
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)
@@ -236,7 +222,7 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # phase 1: invalid payloads, then the huge ones: all dropped and counted, none received
     t0 = time.monotonic()
-    pacing = send_all(node, inputs, pubs, invalid)
+    send_paced(inputs, pubs, invalid)
     for payload in fuzz.huge_payloads():
         node.session.put(names.data_key(node.namespace, "/fuzz/huge:o"), payload,
                          congestion_control=zenoh.CongestionControl.BLOCK)
@@ -246,9 +232,22 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # phase 2: valid but odd messages: none dropped as bad
     t0 = time.monotonic()
-    pacing_odd = send_all(node, inputs, pubs, odd)
+    send_paced(inputs, pubs, odd)
     after_odd = settled(node, app, {p.name: N_ODD for _, p in inputs}, after_invalid)
     t_odd = time.monotonic() - t0
+    # phase 3: the ports a module reads only in another mode, again in that mode
+    modal = []
+    for port, (rpc, mode, back) in READ_IN_MODE.items():
+        spec, p = next((s_, p_) for s_, p_ in inputs if p_.name == port)
+        client = node.rpc_client(rpc, timeout=30)
+        assert client.call(mode.format(obj=obj)).startswith("ok")
+        a = stable(node, app)
+        send_paced([(spec, p)], pubs, invalid)
+        b = settled(node, app, {port: N_INVALID}, a)
+        send_paced([(spec, p)], pubs, odd)
+        c = settled(node, app, {port: N_ODD}, b)
+        assert client.call(back).startswith("ok")
+        modal.append((spec, p, mode.split()[0], a, b, c))
     # one request left open on the annotator (a 320x240 frame), so that malformed answers reach the box checks
     pubs["/annotator/ask:i"].put(encode(AnnotationRequest(request_id=OPEN_ID, image=Image.rgb(
         np.zeros((240, 320, 3), np.uint8), seq=1, stamp=1.0))))
@@ -278,27 +277,27 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # the table
     rows = []
-    for spec, p in inputs:
-        a, b, c = base[p.name], after_invalid[p.name], after_odd[p.name]
+    phases = [(spec, p, spec.name, base, after_invalid, after_odd, N_INVALID + n_huge) for spec, p in inputs]
+    phases += [(spec, p, f"{spec.name} ({mode} mode)", a, b, c, N_INVALID) for spec, p, mode, a, b, c in modal]
+    for spec, p, module, before_all, after_inv, after_od, n_invalid in phases:
+        a, b, c = before_all[p.name], after_inv[p.name], after_od[p.name]
         inv = {k: b[k] - a[k] for k in COUNTERS}
         od = {k: c[k] - b[k] for k in COUNTERS}
-        rows.append({"module": spec.name, "port": p.name, "type": p.msg_type.TYPE, "delivery": p.mode,
-                     "invalid_sent": N_INVALID + n_huge, "dropped_bad": inv["dropped_bad"],
+        rows.append({"module": module, "process": spec.name, "port": p.name, "type": p.msg_type.TYPE,
+                     "delivery": p.mode, "invalid_sent": n_invalid, "dropped_bad": inv["dropped_bad"],
                      "overwritten": inv["overwritten"], "pending": inv["pending"], "received_invalid": inv["received"],
                      "odd_sent": N_ODD, "odd_received": od["received"], "odd_overwritten": od["overwritten"],
-                     "odd_dropped_bad": od["dropped_bad"], "paced": pacing[p.name]["paced"],
-                     "paced_s": round(pacing[p.name]["seconds"], 1), "odd_paced": pacing_odd[p.name]["paced"]})
+                     "odd_dropped_bad": od["dropped_bad"]})
     restarts = {c.spec.name: c.restarts for c in app.children}
     alive = {c.spec.name: c.proc.poll() is None for c in app.children}
     log = (tmp_path / "modules.log").read_text()
     tracebacks = log.count("Traceback")
-    table = ["| module | port | type | delivery | invalid sent | paced | dropped_bad | overwritten | pending | "
-             "odd sent | paced | received | overwritten | crashes |", "|---" * 14 + "|"]
+    table = ["| module | port | type | delivery | invalid sent | dropped_bad | overwritten | pending | "
+             "odd sent | received | overwritten | crashes |", "|---" * 12 + "|"]
     for r in rows:
         table.append(f"| {r['module']} | `{r['port']}` | {r['type']} | {r['delivery']} | {r['invalid_sent']} | "
-                     f"{r['paced']} | {r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
-                     f"{r['odd_paced']} | {r['odd_received']} | {r['odd_overwritten']} | "
-                     f"{0 if alive[r['module']] else 1} |")
+                     f"{r['dropped_bad']} | {r['overwritten']} | {r['pending']} | {r['odd_sent']} | "
+                     f"{r['odd_received']} | {r['odd_overwritten']} | {0 if alive[r['process']] else 1} |")
     table += ["", "| RPC port | lines tried | replied fail | other replies |", "|---|---|---|---|"]
     for port, r in rpc.items():
         table.append(f"| `{port}` | {r['tried']} | {r['tried'] - len(r['bad'])} | {len(r['bad'])} |")

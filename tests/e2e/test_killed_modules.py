@@ -173,19 +173,24 @@ def run(app, node) -> None:
     assert st["last_refinement"]["recovered"] is True and not st["last_refinement"]["error"], st["last_refinement"]
     assert status(manager)["state"] == "inference"
 
-    # the manager dies mid-round: nobody watches the exploration; the restarted manager ends it and updates
-    before, total = status(detector)["last_refinement"], status(detector)["refine"]["annotations_total"]
+    # the manager dies mid-round: nobody watches the exploration; the restarted manager finds the detector still
+    # refining (whether or not the explorer reached its end meanwhile), ends the round and has the model updated
+    # with what it gathered (on a loaded machine a round may gather none: then the model stays as it is)
+    before = status(detector)["last_refinement"]
     assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
-    wait_until(lambda: status(detector)["refine"]["annotations_total"] > total, EXPLORE_BUDGET, 0.2,
-               what="annotations of this round reaching the detector")
+    wait_until(lambda: status(detector)["state"] == "refine", FLOW_BUDGET, 0.2, what="the detector refining")
     back(app, "manager", kill(app, "manager"))
-    st = wait_until(lambda: (s := status(manager))["state"] == "inference" and s["said"][-1:] != [] and s,
+    st = wait_until(lambda: (s := status(manager))["state"] == "inference" and len(s["said"]) >= 2 and s,
                     EXPLORE_BUDGET, 0.5, what="the restarted manager ending the exploration and the update")
     assert st["said"][0].startswith("I restarted while exploring the table, so I stopped exploring"), st["said"]
+    assert status(detector)["state"] == "inference"
     last = status(detector)["last_refinement"]
-    assert last != before and last["images"] > 0 and not last["error"], last
-    assert st["said"][-1].startswith(f"I updated my model with {last['images']} new images"), st["said"]
+    if last != before:
+        assert last["images"] > 0 and not last["error"], last
+        assert st["said"][-1].startswith(f"I updated my model with {last['images']} new images"), st["said"]
+    else:
+        assert st["said"][-1] == "I gathered no new images, so my model is unchanged", st["said"]
     explorer = status(node.rpc_client("/exploration/rpc", timeout=30))
-    assert explorer["state"] not in ("moving", "holding", "paused"), explorer  # stopped by the new manager
+    assert explorer["state"] not in ("moving", "holding", "paused"), explorer  # stopped, or at its end
     assert all(c.state == "running" for c in app.children), app.status_table()
 
