@@ -25,9 +25,9 @@ Before it starts anything, the launcher checks the manifest against the modules'
 output port to an input port of a module of the manifest, carrying the same message type; each problem is
 reported with the manifest line it is on (:func:`check_manifest`). Then it starts the router if none
 answers, starts each module as its own process, waits until each module's RPC port is alive (the runtime
-declares it last), makes the connections, prints a status table, restarts modules that die when their
-manifest says so (re-making the connections), and on Ctrl-C stops everything: SIGTERM, then SIGKILL for
-anything still alive after 3 s.
+declares it last) and served by that process (its ``status`` ``pid``), makes the connections, prints a status
+table, restarts modules that die when their manifest says so (re-making the connections), and on Ctrl-C
+stops everything: SIGTERM, then SIGKILL for anything still alive after 3 s.
 """
 from __future__ import annotations
 
@@ -47,6 +47,7 @@ from typing import Any, TextIO
 
 from r1det.bus import Node, connect, list_ports
 from r1det.bus.config import BusConfig
+from r1det.bus.rpc import RpcError, parse_reply
 from r1det.config import build_config
 from r1det.files import FileError, parse_toml, read_text
 from r1det.modules import MODULES, load_module_class
@@ -309,7 +310,7 @@ class Launcher:
             alive = {p.name for p in list_ports(self.node, timeout=1.0) if p.kind == "rpc"}
             for port in list(pending):
                 child = pending[port]
-                if port in alive:
+                if port in alive and self._answers_as(child):
                     child.state = "running"
                     del pending[port]
                 elif child.proc is not None and child.proc.poll() is not None:
@@ -321,6 +322,17 @@ class Launcher:
                                    f"{', '.join(c.spec.name for c in pending.values())}")
             if pending:
                 time.sleep(0.1)
+
+    def _answers_as(self, child: _Child) -> bool:
+        """Whether ``child``'s RPC port is served by its current process (``status`` names its ``pid``). A
+        killed module's port may still be listed for a moment, until the router notices its session died:
+        taken as the restarted module's, its connections were made before the new one's ports existed."""
+        assert self.node is not None and child.proc is not None
+        try:
+            reply = parse_reply(self.node.rpc_client(child.spec.rpc_port, timeout=2.0).call("status"))
+            return reply.ok and reply.json().get("pid") == child.proc.pid
+        except (RpcError, ValueError, AttributeError):
+            return False
 
     def make_connections(self) -> bool:
         assert self.node is not None

@@ -4,6 +4,7 @@ Where no router answers on a loopback endpoint it starts one (as ``r1det demo`` 
 from __future__ import annotations
 
 import io
+import json
 
 import pytest
 
@@ -96,3 +97,29 @@ def test_without_a_router_the_launcher_starts_one_and_stops_it_after(tmp_path):
     finally:
         launcher.stop()
     assert launcher.router is None and not connectable(int(endpoint.rsplit(":", 1)[1])), out.getvalue()
+
+
+def test_a_module_is_running_only_once_its_own_process_answers(bus, node):
+    """A killed module's RPC port may stay listed until the router notices; the launcher must not take it for
+    the restarted process (whose connections would be made before its ports exist): it asks ``status`` for
+    the ``pid`` of the process it started."""
+    import subprocess
+
+    from r1det.launcher import ModuleSpec, _Child
+
+    answer = {"pid": 1}  # the killed process's
+    node.rpc_server("/camera/rpc", lambda line: "ok " + json.dumps(answer) if line == "status" else "fail")
+    launcher = Launcher(load_manifest("demo"), bus, out=io.StringIO(), start_timeout=2.0)
+    child = _Child(ModuleSpec("camera", "camera", {}))
+    child.proc = subprocess.Popen(["sleep", "60"])
+    try:
+        launcher.node = Node("launcher-test", bus)
+        with pytest.raises(RuntimeError, match="not alive after 2 s: camera"):
+            launcher.wait_alive([child])
+        answer["pid"] = child.proc.pid  # now served by the process the launcher started
+        launcher.wait_alive([child])
+        assert child.state == "running"
+    finally:
+        child.proc.kill()
+        child.proc.wait()
+        launcher.node.close()
