@@ -11,10 +11,12 @@ a fuzz source of its own, then it gets
   boxes, wrong-length lists, bad envelopes) and the ``huge_payloads`` (two over the 64 MB limit: a handful per
   port, not 1000, since they are big; published once on a key every port listens to), which must all be
   counted as drops: ``dropped_bad`` (validated and refused), ``overwritten`` (a latest-only port or a full
-  strict queue skipped it unread) or still ``pending``; nothing ``received``;
+  strict queue skipped it unread) or still ``pending``; nothing ``received`` (but a real message that waited
+  unread when the phase began);
 * ``N_ODD`` valid but unusual messages (boxes outside the image, unknown request ids, tiny images, JPEGs that
   are no JPEG, extreme joint targets, Bottles of the wrong arity) that the module's handlers must survive:
-  none ``dropped_bad``, all received, overwritten or pending.
+  none ``dropped_bad`` (but an invalid payload that waited unread when the phase began), all received,
+  overwritten or pending.
 
 Each port's payloads go at ``PACE_RATE`` a second, so that its reader decodes them rather than skip them; a
 port its module reads only in another mode (``READ_IN_MODE``) gets them once more with the module in that mode.
@@ -287,7 +289,9 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
                      "delivery": p.mode, "invalid_sent": n_invalid, "dropped_bad": inv["dropped_bad"],
                      "overwritten": inv["overwritten"], "pending": inv["pending"], "received_invalid": inv["received"],
                      "odd_sent": N_ODD, "odd_received": od["received"], "odd_overwritten": od["overwritten"],
-                     "odd_dropped_bad": od["dropped_bad"]})
+                     "odd_dropped_bad": od["dropped_bad"], "odd_pending": od["pending"],
+                     # what waited unread when the phase began: read, refused or replaced during the phase
+                     "waiting_before": a["pending"], "waiting_before_odd": b["pending"]})
     restarts = {c.spec.name: c.restarts for c in app.children}
     alive = {c.spec.name: c.proc.poll() is None for c in app.children}
     log = (tmp_path / "modules.log").read_text()
@@ -313,9 +317,13 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     assert all(alive.values()) and not any(restarts.values()), (alive, restarts)
     assert tracebacks == 0, [ln for ln in log.splitlines() if "Error" in ln or "Traceback" in ln][:40]
     for r in rows:
-        assert r["received_invalid"] == 0, r
-        assert r["dropped_bad"] + r["overwritten"] + r["pending"] == r["invalid_sent"], r
-        assert r["odd_dropped_bad"] == 0, r
+        # every payload accounted: the counters grew by what arrived (the unread ones of before, read or replaced
+        # now, were already counted as pending); nothing invalid received, nothing odd refused, but for what
+        # waited unread at the phase's start (a real message before the fuzz, an invalid one before the odd)
+        assert (r["received_invalid"] + r["dropped_bad"] + r["overwritten"] + r["pending"] == r["invalid_sent"]
+                and r["received_invalid"] <= r["waiting_before"]), r
+        assert (r["odd_received"] + r["odd_dropped_bad"] + r["odd_overwritten"] + r["odd_pending"] == r["odd_sent"]
+                and r["odd_dropped_bad"] <= r["waiting_before_odd"]), r
     assert {k: r["bad"] for k, r in rpc.items() if r["bad"]} == {}
     assert refused == answers["tried"], sorted(set(answers["statuses"]))
     web = {k: web_after["web"]["refused"].get(k, 0) - web_before["web"]["refused"].get(k, 0)
