@@ -280,10 +280,15 @@ def plot(res: dict[str, Any], path: str | Path) -> None:
     t = np.array([x["t"] for x in s]) / 60
     warm = res["config"]["warmup"]
     fig, ax = plt.subplots(3, 1, figsize=(9, 10), sharex=True)
-    for name in sorted(s[-1]["rss"], key=lambda n: -s[-1]["rss"][n]):
-        ax[0].plot(t, [x["rss"].get(name, np.nan) for x in s], label=name)
-    ax[0].set_ylabel("resident memory (MiB)")
-    ax[0].set_yscale("log")
+    memory = res["summary"]["memory"]  # growth against each process's first span after the warm-up
+    for name in sorted(memory, key=lambda n: -memory[n]["first_mib"]):
+        ref = memory[name]["first_mib"]
+        ax[0].plot(t, [100 * (x["rss"][name] / ref - 1) if name in x["rss"] else np.nan for x in s],
+                   label=f"{name} ({ref:.0f} MiB)")
+    limit = 100 * res["config"]["max_growth"]
+    ax[0].axhline(limit, color="red", ls="--", lw=0.8, label=f"limit +{limit:g} %")
+    ax[0].set_ylabel("resident memory, change (%)")
+    ax[0].set_ylim(min(-1.0, ax[0].get_ylim()[0]), max(limit * 1.2, ax[0].get_ylim()[1]))
     ax[0].legend(fontsize=7, ncol=3)
     ax[1].plot(t, [x["sim_fps"] for x in s], label="simulator published")
     ax[1].plot(t, [x["det_fps"] for x in s], label="detector scored")
