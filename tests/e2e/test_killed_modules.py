@@ -14,7 +14,9 @@ state, the others keep running, and nothing the detector acknowledged is lost.
 
 - The manager, mid-round: the restarted manager finds the detector refining since before it started, stops
   the exploration its predecessor began ("I restarted while exploring the table, ...") and has the model
-  updated with what was gathered."""
+  updated with what was gathered.
+
+The second test kills the others, so that every module is killed once while teaching and once while exploring."""
 from __future__ import annotations
 
 import signal
@@ -194,3 +196,89 @@ def run(app, node) -> None:
     assert explorer["state"] not in ("moving", "holding", "paused"), explorer  # stopped, or at its end
     assert all(c.state == "running" for c in app.children), app.status_table()
 
+
+
+#: the modules the first test does not kill while teaching / while exploring, with the name the robot says
+TEACHING_KILLS = (("blobber", "blobber"), ("gaze", "gaze"))
+EXPLORING_KILLS = (("sim", "sim"), ("gaze", "gaze"), ("exploration", "explorer"), ("WSModule", "selector"))
+
+
+@hang_guard(objects=2, waits=12 * RESTART_BUDGET + 6 * EXPLORE_BUDGET + 8 * FLOW_BUDGET)
+def test_every_other_module_killed_while_teaching_and_while_exploring(app, node):
+    """With the first test, every module of the demo is killed once while teaching and once while exploring:
+    here the blobber, the gaze and the manager under a teaching, and the simulator, the gaze, the explorer, the
+    selector and the teacher under an exploration. The manager waits for a killed refinement peer
+    (``max_poll_failures`` 1000, as above) and the teachings collect many frames, so that every kill is seen
+    as a restart before the work it spoils could end."""
+    watcher = Watcher(app)
+    try:
+        run_others(app, node)
+    finally:
+        watcher.close()
+
+
+def run_others(app, node) -> None:
+    sim = node.rpc_client("/sim/rpc", timeout=30)
+    manager = node.rpc_client("/manager/rpc", timeout=30)
+    detector = node.rpc_client("/detection/rpc", timeout=30)
+    speak = node.in_port("/t/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
+    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
+    first = [words[0] for words in catalog if words[2:] == ["test", str(GROUP)]][0]
+    spoken = first.replace("_", " ")
+    wait_until(lambda: manager.call("what is this") == "ok I don't know", FLOW_BUDGET, 0.5,
+               what="detections reach the manager")
+    heard: list[str] = []
+
+    def teach() -> None:
+        assert sim.call(f"scene handheld {first} mixed 0").startswith("ok")
+        time.sleep(0.5)  # the gaze finds the blob
+        said(speak)
+        heard.clear()
+        assert manager.call(f"have a look at this {spoken}").startswith("ok")
+        wait_until(lambda: status(detector)["collecting"] is not None, FLOW_BUDGET, 0.2, what=f"collecting {first}")
+
+    # teachings that cannot end before the kill is seen (1000 frames to collect)
+    assert detector.call("set train_frames 1000") == "ok train_frames = 1000"
+    for name, spoken_name in TEACHING_KILLS:
+        teach()
+        back(app, name, kill(app, name))
+        hear(speak, heard, f"The {spoken_name} restarted, so I stopped learning the {spoken}", 60)
+        wait_until(lambda: status(detector)["state"] == "inference" and status(manager)["state"] == "inference",
+                   30, 0.2, what="detector and manager back in inference")
+    teach()
+    back(app, "manager", kill(app, "manager"))
+    st = wait_until(lambda: (s := status(manager))["said"] and s, 60, 0.2, what="the restarted manager's check")
+    assert st["said"] == [f"I restarted while learning the {spoken}, so I stopped; show it to me again"], st
+    wait_until(lambda: status(detector)["state"] == "inference", 30, 0.2, what="the teaching cancelled")
+    assert status(detector)["classes"] == []
+    assert detector.call("set train_frames 60") == "ok train_frames = 60"
+    teach()
+    wait_until(lambda: status(manager)["state"] == "inference", LEARN_BUDGET + 30, 0.2, what=f"learning {first}")
+    assert status(detector)["classes"] == [first]
+
+    # explorations, each spoiled by one kill as soon as the detector refines; the teacher's kill spoils nothing
+    # (an ask it lost is withdrawn after the tracker's human_timeout, 20 s here, and the exploration goes on)
+    assert manager.call("set max_poll_failures 1000") == "ok max_poll_failures = 1000"
+    tracker = node.rpc_client("/AnnotationsPropagator/rpc", timeout=30)
+    assert tracker.call("set human_timeout 20") == "ok human_timeout = 20.0"
+    for name, spoken_name in (*EXPLORING_KILLS, ("teacher", "")):
+        assert sim.call(f"scene table {GROUP} A").startswith("ok")  # again: a restarted simulator has none
+        before = status(detector)["last_refinement"]
+        said(speak)
+        heard.clear()
+        assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
+        wait_until(lambda: status(detector)["state"] == "refine", FLOW_BUDGET, 0.2, what="the detector refining")
+        back(app, name, kill(app, name))
+        if spoken_name:
+            hear(speak, heard, f"The {spoken_name} restarted, so I stopped exploring", 60)
+        wait_until(lambda: status(manager)["state"] == "inference", EXPLORE_BUDGET, 0.5, what="the update")
+        last = status(detector)["last_refinement"]
+        ending = (f"I updated my model with {last['images']} new images" if last != before
+                  else "I gathered no new images, so my model is unchanged")
+        hear(speak, heard, ending, 10)
+        # (the teacher's boxes name every object on the table: the update may add the ones not taught)
+        assert status(detector)["state"] == "inference" and first in status(detector)["classes"]
+    assert all(c.state == "running" for c in app.children), app.status_table()
+    assert {c.spec.name: c.restarts for c in app.children} == {
+        "sim": 1, "blobber": 1, "gaze": 2, "detection": 0, "manager": 1, "exploration": 1, "WSModule": 1,
+        "AnnotationsPropagator": 0, "teacher": 1}
