@@ -15,6 +15,9 @@ from r1det.launcher import Launcher, Manifest, load_manifest
 LEARN_BUDGET = 300.0
 #: Seconds allowed for a stream to start flowing (first detections, a drawn image), on a loaded machine.
 FLOW_BUDGET = 60.0
+#: Seconds for one exploration (six views, each held until its frames are scored, at most 30 s each, and the
+#: pauses while the teacher answers) and its update.
+EXPLORE_BUDGET = 600.0
 #: Seconds the launcher may take to start the application's processes.
 START_BUDGET = 180.0
 

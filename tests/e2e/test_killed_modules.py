@@ -26,13 +26,20 @@ import time
 import pytest
 
 from r1det.bus import Bottle
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, REFINEMENT_SETTINGS, hang_guard, launch_demo, status
+from tests.e2e.demo_app import (
+    EXPLORE_BUDGET,
+    FLOW_BUDGET,
+    LEARN_BUDGET,
+    REFINEMENT_SETTINGS,
+    hang_guard,
+    launch_demo,
+    status,
+)
 from tests.helpers import wait_until
 
 GROUP = 0
 #: Seconds for a killed module to be back (the launcher's restart: a Python process, torch for the detector)
 RESTART_BUDGET = 180.0
-EXPLORE_BUDGET = 600.0
 
 
 @pytest.fixture
@@ -56,6 +63,25 @@ class Watcher:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(10)
+
+
+@pytest.fixture
+def watched(app):
+    """The application with the launcher's watch loop running (it restarts what is killed)."""
+    watcher = Watcher(app)
+    yield app
+    watcher.close()
+
+
+def robot(node):
+    """The simulator's, the manager's and the detector's RPC clients, a port hearing what the robot says, and
+    the objects of test group ``GROUP``."""
+    sim = node.rpc_client("/sim/rpc", timeout=30)
+    speak = node.in_port("/t/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
+    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
+    objects = [words[0] for words in catalog if words[2:] == ["test", str(GROUP)]]
+    return (sim, node.rpc_client("/manager/rpc", timeout=30), node.rpc_client("/detection/rpc", timeout=30),
+            speak, objects)
 
 
 def kill(app, name: str) -> int:
@@ -85,21 +111,10 @@ def hear(port, heard: list[str], text: str, budget: float) -> None:
 
 
 @hang_guard(objects=4, waits=7 * RESTART_BUDGET + 5 * EXPLORE_BUDGET + 3 * FLOW_BUDGET)
-def test_killed_modules_are_restarted_and_the_robot_stops_safely(app, node):
-    watcher = Watcher(app)
-    try:
-        run(app, node)
-    finally:
-        watcher.close()
-
-
-def run(app, node) -> None:
-    sim = node.rpc_client("/sim/rpc", timeout=30)
-    manager = node.rpc_client("/manager/rpc", timeout=30)
-    detector = node.rpc_client("/detection/rpc", timeout=30)
-    speak = node.in_port("/t/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
-    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
-    first, second = [words[0] for words in catalog if words[2:] == ["test", str(GROUP)]][:2]
+def test_killed_modules_are_restarted_and_the_robot_stops_safely(watched, node):
+    app = watched
+    sim, manager, detector, speak, objects = robot(node)
+    first, second = objects[:2]
     wait_until(lambda: manager.call("what is this") == "ok I don't know", FLOW_BUDGET, 0.5,
                what="detections reach the manager")
 
@@ -204,26 +219,15 @@ EXPLORING_KILLS = (("sim", "sim"), ("gaze", "gaze"), ("exploration", "explorer")
 
 
 @hang_guard(objects=2, waits=12 * RESTART_BUDGET + 6 * EXPLORE_BUDGET + 8 * FLOW_BUDGET)
-def test_every_other_module_killed_while_teaching_and_while_exploring(app, node):
+def test_every_other_module_killed_while_teaching_and_while_exploring(watched, node):
     """With the first test, every module of the demo is killed once while teaching and once while exploring:
     here the blobber, the gaze and the manager under a teaching, and the simulator, the gaze, the explorer, the
     selector and the teacher under an exploration. The manager waits for a killed refinement peer
     (``max_poll_failures`` 1000, as above) and the teachings collect many frames, so that every kill is seen
     as a restart before the work it spoils could end."""
-    watcher = Watcher(app)
-    try:
-        run_others(app, node)
-    finally:
-        watcher.close()
-
-
-def run_others(app, node) -> None:
-    sim = node.rpc_client("/sim/rpc", timeout=30)
-    manager = node.rpc_client("/manager/rpc", timeout=30)
-    detector = node.rpc_client("/detection/rpc", timeout=30)
-    speak = node.in_port("/t/speak:i", Bottle, strict=True, connect=["/manager/speak:o"])
-    catalog = [line.split() for line in sim.call("objects").splitlines()[1:]]
-    first = [words[0] for words in catalog if words[2:] == ["test", str(GROUP)]][0]
+    app = watched
+    sim, manager, detector, speak, objects = robot(node)
+    first = objects[0]
     spoken = first.replace("_", " ")
     wait_until(lambda: manager.call("what is this") == "ok I don't know", FLOW_BUDGET, 0.5,
                what="detections reach the manager")

@@ -13,13 +13,19 @@ import pytest
 
 from r1det.bus import Bottle
 from r1det.eval.live import LiveScore
-from tests.e2e.demo_app import FLOW_BUDGET, LEARN_BUDGET, REFINEMENT_SETTINGS, hang_guard, launch_demo, status
+from tests.e2e.demo_app import (
+    EXPLORE_BUDGET,
+    FLOW_BUDGET,
+    LEARN_BUDGET,
+    REFINEMENT_SETTINGS,
+    hang_guard,
+    launch_demo,
+    status,
+)
 from tests.helpers import wait_until
 
 GROUP = 0
-#: Seconds for the exploration (six views, each held until its frames are scored, at most 30 s each, and
-#: the pauses while the teacher answers) and the update; then for the second pass, in inference.
-EXPLORE_BUDGET = 600.0
+#: Seconds for the second pass, in inference, after the exploration (EXPLORE_BUDGET)
 SECOND_PASS_BUDGET = 300.0
 
 
