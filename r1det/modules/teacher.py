@@ -47,7 +47,7 @@ class TeacherModule(Module):
     def ports(cls, cfg: TeacherModuleConfig) -> tuple[PortSpec, ...]:
         return (PortSpec("ask_in", cfg.ask, "in", AnnotationRequest, strict=True, handler=cls.on_ask,
                          doc="requests to annotate a frame (connect `/AnnotationsPropagator/ask:o`)"),
-                PortSpec("gt_in", cfg.gt, "in", GroundTruth, strict=True, queue_size=256, handler=cls.on_gt,
+                PortSpec("gt_in", cfg.gt, "in", GroundTruth, strict=True, queue_size=2048, handler=cls.on_gt,
                          doc="the simulator's true boxes per frame (connect `/r1sim/gt:o`); head camera kept"),
                 PortSpec("reply_out", cfg.reply, "out", Annotation, strict=True,
                          doc="the answers: true boxes and names of the frame, `annotator` teacher "

@@ -13,10 +13,14 @@ by another label (of the allow-list, else of the frame's objects), and every ans
 Nothing is sent from a caller's thread by sleeping: :meth:`Teacher.ask` queues the request and
 :meth:`Teacher.poll` returns the answers that are due (the module calls it from its port handler and
 its periodic update). A request whose truth is not there waits ``truth_wait`` seconds and is then dropped
-(``no_truth``). The truth is kept for the last ``truth_frames`` frames.
+(``no_truth``, logged with whether its frame's truth was evicted or never came). The truth is kept for the
+last ``truth_frames`` frames: two minutes of the simulator's 30 frames/s by default, as long as the tracker
+waits for a human, because an ask can reach the teacher long after its frame (a busy machine scores few
+frames a second, and asks queued while a human answers are decided after the answer).
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections import OrderedDict
@@ -28,6 +32,8 @@ import numpy as np
 
 from r1det.bus.messages import Annotation, AnnotationRequest, GroundTruth
 from r1det.detection.service.commands import valid_label
+
+log = logging.getLogger(__name__)
 
 #: why a request got no answer
 DROPS = ("no_truth", "bad_request", "duplicate")
@@ -41,7 +47,8 @@ class TeacherConfig:
         min_visible_px: objects with fewer visible pixels are not drawn (a person would not see them).
         labels: the names the teacher knows (empty: every object's name).
         camera: the camera whose ground truth is used.
-        truth_frames: frames of ground truth kept (by ``image_seq``; the oldest go first).
+        truth_frames: frames of ground truth kept (by ``image_seq``; the oldest go first): 3600, two minutes at
+            30 frames/s, the tracker's ``human_timeout`` (a few hundred bytes each).
         truth_wait: seconds a request waits for its frame's ground truth before it is dropped.
         noise: box jitter, the standard deviation in pixels of each coordinate (0: exact boxes).
         miss_prob: probability that a box is left out. wrong_label_prob: that a label is wrong.
@@ -52,7 +59,7 @@ class TeacherConfig:
     min_visible_px: int = 100
     labels: tuple[str, ...] = ()
     camera: str = "head"
-    truth_frames: int = 300
+    truth_frames: int = 3600
     truth_wait: float = 2.0
     noise: float = 0.0
     miss_prob: float = 0.0
@@ -151,6 +158,7 @@ class Teacher:
                     if now - p.arrived >= self.config.truth_wait:
                         del self.pending[rid]
                         self.dropped["no_truth"] += 1
+                        self._log_no_truth(rid, p.image_seq)
                     continue
                 p.boxes, p.labels = self.draw(gt, p.request.image.width, p.request.image.height)
             if now - p.arrived < self.config.delay:
@@ -163,6 +171,16 @@ class Teacher:
             out.append(Annotation(seq=p.image_seq, request_id=rid, image_seq=p.image_seq, boxes=p.boxes,
                                   labels=p.labels, annotator="teacher", image=None))
         return out
+
+    def _log_no_truth(self, rid: str, image_seq: int) -> None:
+        kept = list(self.truth)
+        if kept and image_seq < kept[0]:
+            why = (f"its truth was evicted: only frames {kept[0]}..{kept[-1]} are kept "
+                   f"(truth_frames {self.config.truth_frames})")
+        else:
+            why = f"no truth came for it within {self.config.truth_wait:g} s" + (
+                f" (newest frame {kept[-1]})" if kept else " (no truth received yet)")
+        log.warning("request %s for frame %d dropped: %s", rid, image_seq, why)
 
     # ------------------------------------------------------------------ drawing
     def draw(self, gt: GroundTruth, width: int, height: int) -> tuple[np.ndarray, list[str]]:

@@ -119,19 +119,34 @@ def test_truth_arriving_after_the_request_is_waited_for():
     assert [a.image_seq for a in t.poll()] == [9]
 
 
-def test_no_truth_is_dropped_after_the_wait():
+def test_no_truth_is_dropped_after_the_wait_and_logged(caplog):
     clock = Clock()
     t = Teacher(TeacherConfig(truth_wait=2.0, truth_frames=3), clock=clock)
     for s in range(10):
         t.add_truth(gt(s))                               # keeps 7, 8, 9 only
     t.ask(req(2))
+    t.ask(req(12, rid="r12"))                            # its truth never comes
     clock.t += 1.9
-    assert t.poll() == [] and t.stats()["pending"] == 1
+    assert t.poll() == [] and t.stats()["pending"] == 2
     clock.t += 0.2
-    assert t.poll() == []
+    with caplog.at_level("WARNING", logger="r1det.refinement.teacher"):
+        assert t.poll() == []
     st = t.stats()
-    assert st["dropped"]["no_truth"] == 1 and st["pending"] == 0 and st["truth"]["evicted"] == 7
+    assert st["dropped"]["no_truth"] == 2 and st["pending"] == 0 and st["truth"]["evicted"] == 7
     assert st["truth"]["kept"] == 3 and st["images_annotated"] == 0
+    assert "frame 2 dropped: its truth was evicted: only frames 7..9 are kept (truth_frames 3)" in caplog.text
+    assert "frame 12 dropped: no truth came for it within 2 s (newest frame 9)" in caplog.text
+
+
+def test_by_default_an_ask_two_minutes_late_is_still_answered():
+    """An ask can come long after its frame (a busy machine, asks queued while a human answers): the truth of
+    the last two minutes at 30 frames/s is kept, the tracker's time-out for a human answer."""
+    t = Teacher()
+    for s in range(3700):
+        t.add_truth(gt(s))
+    t.ask(req(3700 - 3600))
+    assert [a.image_seq for a in t.poll()] == [100]
+    assert t.stats()["truth"]["kept"] == 3600
 
 
 def test_bad_and_duplicate_requests_are_dropped():
