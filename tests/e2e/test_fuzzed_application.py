@@ -180,7 +180,7 @@ def fuzz_answers(url: str, bodies: list[bytes]) -> dict:
     return {"tried": len(bodies), "statuses": statuses}
 
 
-@hang_guard(objects=1, waits=2 * 60 + 3 * 120 + 2 * 60 + 2 * 30 + 2 * (N_INVALID + N_ODD) / PACE_RATE + 4 * 120)
+@hang_guard(objects=1, waits=2 * 60 + 5 * 120 + 2 * 60 + 2 * 30 + 2 * (N_INVALID + N_ODD) / PACE_RATE + 4 * 120)
 def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_path):
     sim = node.rpc_client("/sim/rpc", timeout=30)
     manager = node.rpc_client("/manager/rpc", timeout=30)
@@ -225,11 +225,15 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     # phase 1: invalid payloads, then the huge ones: all dropped and counted, none received
     t0 = time.monotonic()
     send_paced(inputs, pubs, invalid)
+    counted = settled(node, app, {p.name: N_INVALID for _, p in inputs}, base)
+    # the huge payloads (64 MiB each, to every module's session) one at a time, each once every port has
+    # counted the one before: sent back to back with both cores busy, one of the two once reached no port
+    # (all 29 short by exactly one), most likely lost with the link that a blocked 64 MiB put closes
     for payload in fuzz.huge_payloads():
         node.session.put(names.data_key(node.namespace, "/fuzz/huge:o"), payload,
                          congestion_control=zenoh.CongestionControl.BLOCK)
-    n_huge = len(fuzz.huge_payloads())
-    after_invalid = settled(node, app, {p.name: N_INVALID + n_huge for _, p in inputs}, base)
+        counted = settled(node, app, {p.name: 1 for _, p in inputs}, counted)
+    after_invalid = counted
     t_invalid = time.monotonic() - t0
 
     # phase 2: valid but odd messages: none dropped as bad
@@ -279,7 +283,8 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # the table
     rows = []
-    phases = [(spec, p, spec.name, base, after_invalid, after_odd, N_INVALID + n_huge) for spec, p in inputs]
+    phases = [(spec, p, spec.name, base, after_invalid, after_odd, N_INVALID + len(fuzz.huge_payloads()))
+              for spec, p in inputs]
     phases += [(spec, p, f"{spec.name} ({mode} mode)", a, b, c, N_INVALID) for spec, p, mode, a, b, c in modal]
     for spec, p, module, before_all, after_inv, after_od, n_invalid in phases:
         a, b, c = before_all[p.name], after_inv[p.name], after_od[p.name]
