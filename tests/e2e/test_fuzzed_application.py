@@ -229,10 +229,13 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
     # the huge payloads (64 MiB each, to every module's session) one at a time, each once every port has
     # counted the one before: sent back to back with both cores busy, one of the two once reached no port
     # (all 29 short by exactly one), most likely lost with the link that a blocked 64 MiB put closes
-    for payload in fuzz.huge_payloads():
+    huge = fuzz.huge_payloads()
+    for payload in huge:
         node.session.put(names.data_key(node.namespace, "/fuzz/huge:o"), payload,
                          congestion_control=zenoh.CongestionControl.BLOCK)
         counted = settled(node, app, {p.name: 1 for _, p in inputs}, counted)
+    n_huge = len(huge)
+    del huge, payload  # 128 MiB, not kept for the rest of the test
     after_invalid = counted
     t_invalid = time.monotonic() - t0
 
@@ -283,7 +286,7 @@ def test_every_port_of_the_running_application_survives_fuzzing(app, node, tmp_p
 
     # the table
     rows = []
-    phases = [(spec, p, spec.name, base, after_invalid, after_odd, N_INVALID + len(fuzz.huge_payloads()))
+    phases = [(spec, p, spec.name, base, after_invalid, after_odd, N_INVALID + n_huge)
               for spec, p in inputs]
     phases += [(spec, p, f"{spec.name} ({mode} mode)", a, b, c, N_INVALID) for spec, p, mode, a, b, c in modal]
     for spec, p, module, before_all, after_inv, after_od, n_invalid in phases:
