@@ -43,6 +43,15 @@
     <material name="tt_wall" texture="tt_wall_tex"/>
     <texture name="tt_wood_tex" type="2d" builtin="gradient" rgb1="0.62 0.44 0.26" rgb2="0.50 0.34 0.18" mark="random" random="0.05" markrgb="0.40 0.27 0.14" width="128" height="128"/>
     <material name="tt_wood" texture="tt_wood_tex" texrepeat="2 2" specular="0.2"/>
+    <!-- other table surfaces, switched in by the room factor of the table shift (r1det/sim/room.py) -->
+    <texture name="tt_dark_wood_tex" type="2d" builtin="gradient" rgb1="0.34 0.22 0.14" rgb2="0.24 0.15 0.09" mark="random" random="0.06" markrgb="0.16 0.10 0.06" width="128" height="128"/>
+    <material name="tt_dark_wood" texture="tt_dark_wood_tex" texrepeat="2 2" specular="0.3"/>
+    <texture name="tt_laminate_tex" type="2d" builtin="flat" rgb1="0.88 0.88 0.86" mark="random" random="0.03" markrgb="0.78 0.78 0.76" width="128" height="128"/>
+    <material name="tt_laminate" texture="tt_laminate_tex" texrepeat="3 3" specular="0.35"/>
+    <texture name="tt_cloth_tex" type="2d" builtin="checker" rgb1="0.80 0.16 0.14" rgb2="0.92 0.90 0.86" width="64" height="64"/>
+    <material name="tt_cloth" texture="tt_cloth_tex" texrepeat="6 10" specular="0.02"/>
+    <texture name="tt_grey_tex" type="2d" builtin="gradient" rgb1="0.46 0.47 0.49" rgb2="0.38 0.39 0.41" mark="random" random="0.04" markrgb="0.30 0.31 0.33" width="128" height="128"/>
+    <material name="tt_grey" texture="tt_grey_tex" texrepeat="2 2" specular="0.15"/>
   </asset>
 
   <worldbody>

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 from r1det.robot import CAMERA_HFOV_DEG
 
+from .shift import SHIFT_FACTORS, check_factors
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -22,6 +24,8 @@ class SimConfig:
         near_m, far_m: depth clipping planes in metres.
         shadows: render shadows (about 10x slower on a software renderer; off by default).
         msaa_samples: multisample anti-aliasing samples (0 = off, the fast default).
+        table_shift: the table top's domain-shift factors that are on (:data:`r1det.sim.shift.SHIFT_FACTORS`,
+            all by default; ``()`` gives the plain table of earlier releases). Hand-held scenes ignore it.
     """
 
     width: int = 320
@@ -35,6 +39,7 @@ class SimConfig:
     far_m: float = 12.0
     shadows: bool = False
     msaa_samples: int = 0
+    table_shift: tuple[str, ...] = SHIFT_FACTORS
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 1280 and 16 <= self.height <= 960):
@@ -49,5 +54,6 @@ class SimConfig:
             raise ValueError(f"hfov_deg must be within 10..120 degrees, got {self.hfov_deg}")
         if not 0.0 < self.near_m < self.far_m:
             raise ValueError(f"need 0 < near_m < far_m metres, got near {self.near_m}, far {self.far_m}")
+        check_factors(self.table_shift)
         if self.msaa_samples not in (0, 2, 4, 8):
             raise ValueError(f"msaa_samples must be one of 0, 2, 4, 8, got {self.msaa_samples}")

@@ -10,6 +10,7 @@ import numpy as np
 
 from r1det.robot import CAMERAS, JOINT_NAMES
 
+from .camera_effects import CameraEffects
 from .catalog import Catalog
 from .config import SimConfig
 from .frame import CameraFrame, SimFrame
@@ -17,8 +18,10 @@ from .gt import boxes_from_labels
 from .human import HAND_RADIUS_M, SHOULDER, arm_ik
 from .layout import table_layout
 from .motion import MOTIONS, HandheldMotion
-from .objects import FLAT_CATEGORIES, HIDDEN_GROUP
+from .objects import FLAT_CATEGORIES, HIDDEN_GROUP, ObjectGeometry
 from .render import CameraRenderer
+from .room import RoomLooks, draw_room_look
+from .shift import area_for, check_factors, neck_pitch_for, pick_distractors, rotated_half_extents, table_pose
 from .world import HANDHELD_GROUP, TABLE_GROUP, TABLE_TOP_Z, build_world
 
 #: Geom group of the catalog objects shown in the current scene.
@@ -54,6 +57,10 @@ class SceneInfo:
         arrangement: "A"/"B" for table scenes, "" otherwise.
         seed: the scene seed.
         home: joint targets the scene started with (joints not named start at 0).
+        shift: the table shift's factors that are on (``()`` for hand-held scenes).
+        distractors: other catalog objects on the table (clutter factor); they get no ground-truth box.
+        poses: object name -> its resting pose on the table ("upright", "side", "upside_down",
+            "face_up", "face_down").
     """
 
     kind: str
@@ -63,6 +70,9 @@ class SceneInfo:
     arrangement: str = ""
     seed: int = 0
     home: dict[str, float] = field(default_factory=dict)
+    shift: tuple[str, ...] = ()
+    distractors: list[str] = field(default_factory=list)
+    poses: dict[str, str] = field(default_factory=dict)
 
 
 class Simulator:
@@ -92,6 +102,10 @@ class Simulator:
         self._motion: HandheldMotion | None = None
         self._held: str | None = None
         self._shown: list[str] = []
+        self._room = RoomLooks(self.model)
+        self._effects = {cam: CameraEffects() for cam in CAMERAS}
+        self._hide_boxes: frozenset[str] = frozenset()
+        self._scene_key: tuple[int, ...] = ()
         self.scene: SceneInfo = SceneInfo(kind="table", objects=[])
         self._last_call: tuple = ()
         self.scene_table(0, "A")
@@ -196,6 +210,7 @@ class Simulator:
         rng = self._rng(seed, 1, inst.index, MOTIONS.index(motion))
         self._set_room("handheld")
         self._show_only([name])
+        self._hide_boxes = frozenset()
         human_x = rng.uniform(0.85, 1.0)
         center = np.array([human_x - 0.33, rng.uniform(-0.05, 0.05), rng.uniform(1.0, 1.08)])
         base = _R_FLAT_SHOW if inst.category in FLAT_CATEGORIES else np.eye(3)
@@ -215,14 +230,17 @@ class Simulator:
         return self.scene
 
     def scene_table(self, group: int, arrangement: str = "A", objects: Sequence[str] | None = None,
-                    seed: int = 0) -> SceneInfo:
+                    seed: int = 0, shift: Sequence[str] | None = None) -> SceneInfo:
         """Objects of test group ``group`` (or the names in ``objects``) on the table, arranged ``arrangement``.
 
         Arrangements A and B differ in positions and headings; the head looks down at the table
-        (neck pitch :data:`TABLE_NECK_PITCH`), the chest camera sees it too.
+        (neck pitch :data:`TABLE_NECK_PITCH`), the chest camera sees it too. ``shift`` names the factors of
+        :mod:`r1det.sim.shift` that are on (default ``config.table_shift``); each draws from its own random
+        stream of the scene, so turning one off leaves the others' draws as they were.
 
         Raises:
-            ValueError: bad group, arrangement or empty/duplicate object list; KeyError: unknown object.
+            ValueError: bad group, arrangement, shift factor or empty/duplicate object list; KeyError: unknown
+            object.
         """
         if arrangement not in ("A", "B"):
             raise ValueError(f"arrangement must be 'A' or 'B', got {arrangement!r}")
@@ -236,26 +254,55 @@ class Simulator:
                 raise ValueError(f"objects must be 1..10 distinct catalog names, got {names}")
             for n in names:
                 self.catalog.get(n)
-        rng = self._rng(seed, 2, zlib.crc32(",".join(names).encode()), ord(arrangement))
+        factors = check_factors(self.config.table_shift if shift is None else shift)
+        key = (seed, 2, zlib.crc32(",".join(names).encode()), ord(arrangement))
+        rng = self._rng(*key)
+        distractors = pick_distractors(self.catalog, names, self._rng(*key, 3)) if "clutter" in factors else []
+        on_table = names + distractors
         self._set_room("table")
-        self._show_only(names)
+        self._show_only(on_table)
         self._motion, self._held = None, None
         w = self._world
         for body in w.human_mocap.values():
             self.data.mocap_pos[body] = _PARK
-        layout = table_layout([w.geometry[n] for n in names], rng)
-        for n, (x, y, yaw) in zip(names, layout):
+        pose_rng = self._rng(*key, 4)
+        poses: dict[str, str] = {}
+        rots: list[np.ndarray] = []
+        for n in on_table:
             inst = self.catalog.get(n)
             base = _R_FLAT_TABLE if inst.category in FLAT_CATEGORIES else np.eye(3)
+            pose, tilt = (table_pose(inst.category, pose_rng) if "poses" in factors
+                          else ("face_up" if inst.category in FLAT_CATEGORIES else "upright", np.eye(3)))
+            poses[n] = pose
+            rots.append(base @ tilt)
+        half = [rotated_half_extents(r, w.geometry[n].half_extents) for n, r in zip(on_table, rots)]
+        # resting height: the box's half height on the plain table (as earlier releases); with the poses
+        # factor the lowest corner of the object's geoms, since a lying mug rests on its body, not on its box
+        rest = [float(-(w.object_corners[n] @ r.T)[:, 2].min()) if "poses" in factors else float(h[2])
+                for n, r, h in zip(on_table, rots, half)]
+        layout = table_layout([ObjectGeometry(tuple(float(v) for v in h)) for h in half], rng,  # type: ignore[arg-type]
+                              area=area_for(factors), cluster="clutter" in factors,
+                              yaw_range=np.pi if "poses" in factors else 0.8)
+        for n, r, z, (x, y, yaw) in zip(on_table, rots, rest, layout):
             mid = w.object_body[n]
-            self.data.mocap_pos[mid] = (x, y, TABLE_TOP_Z + w.geometry[n].half_extents[2] + 0.0005)
+            self.data.mocap_pos[mid] = (x, y, TABLE_TOP_Z + z + 0.0005)
             q = np.zeros(4)
-            mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(base))
+            mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(r))
             self.data.mocap_quat[mid] = q
-        home = {"neck_pitch": TABLE_NECK_PITCH}
+        if "room" in factors:
+            self._room.apply(draw_room_look(self._rng(*key, 5)))
+        else:
+            self._room.restore()
+        self._hide_boxes = frozenset(distractors)
+        self._scene_key = key
+        for fx in self._effects.values():
+            fx.reset()
+        pitch = neck_pitch_for(factors)
+        home = {"neck_pitch": TABLE_NECK_PITCH if pitch is None else pitch}
         self.scene = SceneInfo(kind="table", objects=names, group=None if objects is not None else int(group),
-                               arrangement=arrangement, seed=seed, home=home)
-        self._last_call = ("table", group, arrangement, None if objects is None else list(objects), seed)
+                               arrangement=arrangement, seed=seed, home=home, shift=factors,
+                               distractors=distractors, poses=poses)
+        self._last_call = ("table", group, arrangement, None if objects is None else list(objects), seed, factors)
         self._start(home)
         return self.scene
 
@@ -320,7 +367,7 @@ class Simulator:
         if call[0] == "handheld":
             self.scene_handheld(call[1], call[2], call[3])
         else:
-            self.scene_table(call[1], call[2], call[3], call[4])
+            self.scene_table(call[1], call[2], call[3], call[4], call[5])
 
     # ------------------------------------------------------------------ cameras
     def render(self, cameras: Sequence[str] = ("head",)) -> SimFrame:
@@ -336,10 +383,34 @@ class Simulator:
             rgb, depth, label = self._renderer.render(self.data, self._world.camera_id[name], self._option,
                                                       self._world.geom_instance)
             gt = boxes_from_labels(label, self._world.instance_names, self.config.min_visible_px)
+            if self._hide_boxes:
+                gt = [g for g in gt if g.label not in self._hide_boxes]
+            if self.scene.kind == "table" and "camera" in self.scene.shift:
+                rgb = self._camera_effects(name, rgb)
             cams[name] = CameraFrame(rgb=rgb, depth=depth, gt=gt)
         frame = SimFrame(seq=self._seq, stamp=float(self.data.time), cameras=cams, joints=self.joints())
         self._seq += 1
         return frame
+
+    def image_sweep(self, camera: str, exposure_s: float) -> tuple[float, float]:
+        """How far (pixels, image u right and v down) the image centre moves during ``exposure_s`` seconds at
+        the camera's present angular velocity: the motion blur of a render now.
+
+        Raises:
+            ValueError: for an unknown camera name.
+        """
+        fx, fy, _, _ = self.intrinsics(camera)
+        vel = np.zeros(6)  # [angular, linear] in the camera's frame (x right, y up, looking along -z)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_CAMERA, self._world.camera_id[camera],
+                                 vel, 1)
+        return float(fx * vel[1] * exposure_s), float(fy * vel[0] * exposure_s)
+
+    def _camera_effects(self, camera: str, rgb: np.ndarray) -> np.ndarray:
+        """``rgb`` as the camera factor's real camera would give it (blur of the camera's turn during the
+        exposure, auto-exposure, noise; :mod:`r1det.sim.camera_effects`), reproducible per scene and seq."""
+        fxs = self._effects[camera]
+        rng = self._rng(*self._scene_key, 6, self._seq, CAMERAS.index(camera))
+        return fxs.apply(rgb, self.image_sweep(camera, fxs.config.exposure_s), float(self.data.time), rng)
 
     def render_labels(self, camera: str = "head") -> np.ndarray:
         """Instance label image int32 [H, W] of ``camera``: index into ``catalog.instances`` or -1."""

@@ -93,6 +93,9 @@ class World:
         geometry: instance name -> its bounding box.
         object_body: instance name -> mocap index (row of ``data.mocap_pos``).
         object_geoms: instance name -> int array of its geom ids.
+        object_corners: instance name -> float [8 * n_geoms, 3] corners of its geoms' bounding boxes in the
+            object's frame (metres): where the object really reaches, which ``geometry``'s symmetric box only
+            bounds (a mug's handle is on one side only).
         geom_instance: int32 [ngeom] instance index (position in ``instance_names``) or -1.
         instance_names: names of all catalog instances, in catalog order.
         human_mocap: body name of the person -> mocap index.
@@ -107,6 +110,7 @@ class World:
     geometry: dict[str, ObjectGeometry]
     object_body: dict[str, int]
     object_geoms: dict[str, np.ndarray]
+    object_corners: dict[str, np.ndarray]
     geom_instance: np.ndarray
     instance_names: list[str]
     human_mocap: dict[str, int]
@@ -122,6 +126,20 @@ class World:
 def fovy_deg(cfg: SimConfig) -> float:
     """Vertical field of view (degrees) giving ``cfg.hfov_deg`` horizontally at ``cfg``'s aspect ratio."""
     return float(np.degrees(2 * np.arctan(np.tan(np.radians(cfg.hfov_deg) / 2) * cfg.height / cfg.width)))
+
+
+_UNIT_CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+
+
+def _geom_corners(model: mujoco.MjModel, gids: np.ndarray) -> np.ndarray:
+    """Corners float [8 * len(gids), 3] of the geoms' bounding boxes (``geom_aabb``) in their body's frame."""
+    out = []
+    for g in gids:
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+        local = model.geom_aabb[g, :3] + model.geom_aabb[g, 3:] * _UNIT_CORNERS
+        out.append(model.geom_pos[g] + local @ rot.reshape(3, 3).T)
+    return np.vstack(out)
 
 
 def build_world(catalog: Catalog, cfg: SimConfig) -> World:
@@ -165,6 +183,7 @@ def build_world(catalog: Catalog, cfg: SimConfig) -> World:
     }
     return World(
         model=model, geometry=geometry, object_body=object_body, object_geoms=object_geoms,
+        object_corners={n: _geom_corners(model, g) for n, g in object_geoms.items()},
         geom_instance=geom_instance, instance_names=names,
         human_mocap={n: int(model.body_mocapid[model.body(n).id]) for n in HUMAN_BODIES},
         human_geoms=human_geoms,

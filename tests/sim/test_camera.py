@@ -45,7 +45,7 @@ def test_eye_height_at_zero_pose(sim):
 @pytest.mark.parametrize("camera", ["head", "torso"])
 @pytest.mark.parametrize("pose", [{}, {"neck_yaw": 0.15, "neck_pitch": 0.35, "torso_yaw": -0.1}])
 def test_projection_lands_where_render_shows_it(sim, camera, pose):
-    sim.scene_table(0, "A", objects=TOP_VISIBLE)
+    sim.scene_table(0, "A", objects=TOP_VISIBLE, shift=())  # upright, unoccluded, no camera noise
     if pose:
         _settle(sim, pose)
     label = sim.render_labels(camera)

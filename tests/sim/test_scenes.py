@@ -78,11 +78,12 @@ def test_handheld_motion_moves_the_object(sim, motion):
     assert np.ptp(np.array(boxes), axis=0).max() > 3  # the image changes too
 
 
-def test_table_objects_visible_in_both_cameras(sim):
+def test_plain_table_objects_visible_in_both_cameras(sim):
+    """The table without its shift (docs/sim.md): every object in view of both cameras at the home pose."""
     for g, group in enumerate(sim.catalog.groups):
         layouts = {}
         for arrangement in "AB":
-            sim.scene_table(g, arrangement)
+            sim.scene_table(g, arrangement, shift=())
             frame = sim.render(("head", "torso"))
             want = sorted(i.name for i in group)
             for cam in ("head", "torso"):
@@ -160,7 +161,7 @@ def test_set_rate_changes_the_frame_period(sim):
 def test_render_from_another_thread(sim):
     from concurrent.futures import ThreadPoolExecutor
 
-    sim.scene_table(3, "A")
+    sim.scene_table(3, "A", shift=())  # without the camera factor, whose noise differs from frame to frame
     here = sim.render(("head",)).cameras["head"]
     with ThreadPoolExecutor(1) as pool:
         there = pool.submit(lambda: sim.render(("head",)).cameras["head"]).result()

@@ -25,6 +25,9 @@ from r1det.detection.offline.backbone import EfficientNetLite0Backbone, images_t
 from r1det.detection.offline.stage import padded_size
 from r1det.detection.serialization import atomic_write_bytes
 
+#: Table shift of the pre-training table scenes: none, so the shipped weights stay what ``r1det pretrain``
+#: made before the shift existed, and the off-line stage never sees the shifted table the test groups stand on.
+PRETRAIN_TABLE_SHIFT: tuple[str, ...] = ()
 MIN_BOX_SIDE = 2.0  # pixels; thinner ground-truth boxes are dropped (the RPN cannot regress to them)
 
 
@@ -293,13 +296,13 @@ def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimS
         else:
             if groups:
                 group, arrangement = groups[scene % len(groups)]
-                sim.scene_table(group, arrangement, seed=seed * 100_003 + scene)
+                sim.scene_table(group, arrangement, seed=seed * 100_003 + scene, shift=PRETRAIN_TABLE_SHIFT)
             else:
                 lo, hi = config.objects_per_table
                 k = min(len(names), int(rng.integers(lo, hi + 1)))
                 objects = [str(o) for o in rng.choice(names, size=k, replace=False)]
                 sim.scene_table(int(rng.integers(5)), str(rng.choice(["A", "B"])), objects=objects,
-                                seed=seed * 100_003 + scene)
+                                seed=seed * 100_003 + scene, shift=PRETRAIN_TABLE_SHIFT)
             cameras = config.table_cameras
         for j in range(config.frames_per_scene):
             if kind == "table" and j % 4 == 0:
