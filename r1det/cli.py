@@ -34,6 +34,8 @@ class Delegated(NamedTuple):
 DELEGATED: dict[tuple[str, ...], Delegated] = {
     ("sim", "catalog"): Delegated("r1det.sim.commands:catalog_main", "list the procedural object catalog"),
     ("sim", "snapshot"): Delegated("r1det.sim.commands:snapshot_main", "render one annotated picture of a scene"),
+    ("sim", "shift"): Delegated("r1det.sim.commands:shift_main",
+                                "a picture of one table scene with each factor of its domain shift alone"),
     ("bench", "sim"): Delegated("r1det.bench.sim:main", "simulator frames per second (RGB + depth + ground truth)"),
     ("bench", "bus"): Delegated("r1det.bench.bus:main", "r1det ports against raw Zenoh: throughput, latency, RPC"),
     ("bench", "blobber"): Delegated("r1det.bench.blobber:main", "the in-hand box extractor against ground truth"),
@@ -54,6 +56,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
                                  "the whole application streaming for minutes: memory, frames/s, latency"),
     ("bench", "selector"): Delegated("r1det.bench.selector:main",
                                      "the detector's table-top score distribution, for the selector's thresholds"),
+    ("bench", "shift"): Delegated("r1det.bench.shift:main",
+                                  "before-refinement table-top mAP with each factor of the table's shift off"),
     ("pretrain",): Delegated("r1det.detection.pretrain.train:main",
                              "train the off-line stage on simulated frames and ship its weights"),
     ("record",): Delegated("r1det.tools.recorder:record_main", "record output ports into a folder"),

@@ -62,12 +62,14 @@ class TableSpec:
         groups: test group indices. arrangements: "A" and/or "B".
         frames_per_scene: views kept per (group, arrangement).
         pose_seed: seed of the random head poses.
+        shift: the table shift's factors (:mod:`r1det.sim.shift`); None: the simulator's default (all on).
     """
 
     groups: tuple[int, ...]
     arrangements: tuple[str, ...] = ("A", "B")
     frames_per_scene: int = 10
     pose_seed: int = 0
+    shift: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.frames_per_scene < 1:
@@ -147,7 +149,7 @@ def table_frames(sim, spec: TableSpec, desc: str = "render table-top") -> list[L
     scenes = [(g, a) for g in spec.groups for a in spec.arrangements]
     bar = tqdm(total=len(scenes) * spec.frames_per_scene, desc=desc, unit="frame", mininterval=2)
     for group, arrangement in scenes:
-        sim.scene_table(group, arrangement)
+        sim.scene_table(group, arrangement, shift=spec.shift)
         kept = 0
         for _ in range(3 * spec.frames_per_scene):
             if kept == spec.frames_per_scene:

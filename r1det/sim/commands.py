@@ -87,3 +87,53 @@ def snapshot_main(argv: list[str] | None = None) -> int:
         return 1
     print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]})")
     return 0
+
+
+def shift_main(argv: list[str] | None = None) -> int:
+    """``r1det sim shift [--group G] [--arrangement A|B] [--seed N] --out file.png``.
+
+    One table scene's head view on the plain table, with each factor of the table's domain shift alone
+    (the camera factor while the head turns, so its blur shows) and with all of them; ground-truth boxes
+    drawn. docs/sim.md shows it.
+    """
+    p = argparse.ArgumentParser(prog="r1det sim shift",
+                                description="Picture one table scene with each factor of its domain shift alone.")
+    p.add_argument("--group", type=int, default=2, help="test group (default 2)")
+    p.add_argument("--arrangement", choices=("A", "B"), default="A")
+    p.add_argument("--seed", type=int, default=0, help="scene seed")
+    p.add_argument("--out", required=True, help="output PNG file")
+    a = p.parse_args(argv)
+    import cv2  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from .config import SimConfig  # noqa: PLC0415
+    from .draw import draw_boxes  # noqa: PLC0415
+    from .shift import SHIFT_FACTORS  # noqa: PLC0415
+    from .simulator import Simulator  # noqa: PLC0415
+
+    panels = [("plain table", ())] + [(f"{f} only", (f,)) for f in SHIFT_FACTORS] + [("all factors", SHIFT_FACTORS)]
+    tiles = []
+    with Simulator(SimConfig(width=320, height=240)) as sim:
+        for title, shift in panels:
+            try:
+                info = sim.scene_table(a.group, a.arrangement, seed=a.seed, shift=shift)
+            except ValueError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+            if "camera" in shift:  # a turn of the head, caught mid-way: its sweep blurs the frame
+                sim.set_joint_targets({"neck_yaw": 0.5})
+                for _ in range(3):
+                    sim.step()
+            cam = sim.render(("head",)).cameras["head"]
+            tile = draw_boxes(cam.rgb, cam.gt)
+            note = f"{title}" + (f" (+{len(info.distractors)} distractors)" if info.distractors else "")
+            cv2.rectangle(tile, (0, 0), (tile.shape[1], 16), (20, 20, 20), -1)
+            cv2.putText(tile, note, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(tile)
+    tiles.append(np.zeros_like(tiles[0]))
+    grid = np.vstack([np.hstack(tiles[i:i + 4]) for i in range(0, len(tiles), 4)])
+    if not cv2.imwrite(a.out, grid[:, :, ::-1]):
+        print(f"error: could not write {a.out}", file=sys.stderr)
+        return 1
+    print(f"wrote {a.out} ({grid.shape[1]}x{grid.shape[0]})")
+    return 0
