@@ -1,0 +1,401 @@
+"""``r1det bench refinement``: the paper's experiment (Tables I-III) on the simulated table, with baselines.
+
+Per seed (the catalog's and the scenes'):
+
+1. **Supervised phase** on the 21 test objects, as in the demo: each shown in hand (``mixed`` motion) while
+   the gaze follows the depth blob, 150 frames collected with the blobber's boxes (not ground truth), one
+   class trained after each (``r1det.bench.naming.teach``). This is the model *before refinement*.
+2. Per test group: an **evaluation tour** of arrangement B along the explorer's trajectory with other view
+   poses (each step moved by up to 6 degrees and 4 cm, seeded), scored by the model before refinement.
+3. The **refinement phase** on arrangement A (:func:`r1det.bench.refinement_loop.explore`: explorer,
+   selector, tracker, simulated teacher, in simulated time), then the update (``OnlineDetector.refine``)
+   and the model after refinement scored on A's exploration frames (Table I) and on B's tour (Table III).
+   Table II counts the manual annotations (images, boxes), the selector's asks (images, and the true
+   boxes in them), its self-labels, and scores the tracker's boxes and all pseudo-labels against ground
+   truth as detections (VOC07 mAP, score 1).
+4. **Baselines**, each from the same model before refinement and scored on the same frames: no refinement;
+   active learning alone (every ask to the human, no tracker, no self-labels: the paper's prior work);
+   self-supervision alone (self-labels only); the paper's selector thresholds (0.3 / 0.4 / 0.1) against
+   this project's defaults; full supervision of A's exploration frames with ground truth (the upper bound).
+
+A group is scored on its own objects (VOC07 mAP at IoU 0.5; detections of other groups' objects are left
+out; distractors have no box, so a detection on one is a false positive). Writes JSON, prints the tables
+and with ``--report`` writes the markdown report and its PNG figures.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RefinementBenchConfig", "VARIANTS", "run", "main"]
+
+#: The paper's numbers (Tables I-III), per group 1-5 and the mean (percent).
+PAPER: dict[str, list[float]] = {
+    "before_A": [14.2, 58.2, 38.9, 40.2, 50.2], "after_A": [78.3, 95.1, 90.2, 88.6, 92.4],
+    "manual_images": [5.0, 3.0, 4.0, 3.0, 5.0], "manual_boxes": [13.0, 10.0, 10.0, 10.0, 11.0],
+    "before_B": [11.5, 45.1, 35.2, 44.0, 39.3], "after_B": [64.6, 78.2, 68.4, 72.7, 65.7],
+    "tracker_map": [91.0, 98.5, 90.4, 93.3, 88.6],
+}
+#: The issue's goals (means over the groups and seeds).
+GOALS = {"before_A": ("<=", 0.60), "after_A": (">=", 0.90), "manual_images": ("<=", 3.0),
+         "after_B": (">=", 0.80), "tracker_map": (">=", 0.95)}
+
+#: The refinement variants: name -> (wiring, selector thresholds or None for the defaults).
+VARIANTS = ("weak", "paper_thresholds", "al_only", "ssl_only", "full")
+VARIANT_TITLES = {"none": "no refinement", "weak": "weak supervision (this system)",
+                  "paper_thresholds": "weak supervision, paper's thresholds 0.3/0.4/0.1",
+                  "al_only": "active learning alone (human for every ask)", "ssl_only": "self-supervision alone",
+                  "full": "full supervision of A's frames (upper bound)"}
+
+
+@dataclass(frozen=True)
+class RefinementBenchConfig:
+    """Settings (defaults: the full run; :meth:`quick` the short one).
+
+    Attributes:
+        seeds: catalog and scene seeds (one supervised phase each).
+        groups: test groups (0-4).
+        train_frames: hand-held frames collected per object in the supervised phase.
+        score_every: the detector scores one simulated frame in this many (30 frames/s).
+        variants: the refinements run besides "none" (:data:`VARIANTS`).
+        view_jitter_deg: how far the evaluation tour's poses move from the trajectory's.
+        threads: torch CPU threads.
+    """
+
+    seeds: tuple[int, ...] = (0, 1, 2)
+    groups: tuple[int, ...] = (0, 1, 2, 3, 4)
+    train_frames: int = 150
+    score_every: int = 5
+    variants: tuple[str, ...] = VARIANTS
+    view_jitter_deg: float = 6.0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if not self.seeds or min(self.seeds) < 0:
+            raise ValueError(f"seeds must be non-negative, at least one; got {self.seeds}")
+        if not self.groups or not set(self.groups) <= set(range(5)):
+            raise ValueError(f"groups must be within 0-4; got {self.groups}")
+        if "weak" not in self.variants or not set(self.variants) <= set(VARIANTS):
+            raise ValueError(f"variants must include 'weak' and be among {VARIANTS}; got {self.variants}")
+        if self.train_frames < 1 or self.score_every < 1 or self.threads < 1:
+            raise ValueError("train_frames, score_every and threads must be >= 1")
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> RefinementBenchConfig:
+        """The ``--quick`` preset: one seed, 40 hand-held frames per object, the system and full supervision."""
+        return cls(**{"seeds": (0,), "train_frames": 40, "variants": ("weak", "full"), **overrides})
+
+
+def _map(dets, frames, names) -> float:
+    from r1det.bench.detector_eval import score
+
+    return float(score(dets, frames, names).map) if frames else float("nan")
+
+
+def _label_map(labelled, frames_by_seq, names, annotators) -> float:
+    """VOC07 mAP of the annotations of ``annotators`` as detections (score 1) against their frames' truth."""
+    chosen = [lab for lab in labelled.values() if lab.annotator in annotators and lab.seq in frames_by_seq]
+    dets = [(lab.boxes, np.ones(len(lab.labels), np.float32), list(lab.labels)) for lab in chosen]
+    return _map(dets, [frames_by_seq[lab.seq] for lab in chosen], names)
+
+
+class _Snapshot:
+    """The model before refinement, saved once and put back before each variant (classifiers and dataset)."""
+
+    def __init__(self, detector, folder: Path) -> None:
+        self.detector, self.model, self.dataset = detector, folder / "model.pt", folder / "dataset.pt"
+        detector.save_model(self.model)
+        detector.save_dataset(self.dataset)
+
+    def restore(self) -> None:
+        self.detector.load_dataset(self.dataset)
+        self.detector.load_model(self.model)
+
+
+def _supervised(sim, detector, cfg: RefinementBenchConfig) -> dict[str, Any]:
+    from r1det.bench.naming import NamingBenchConfig, _pose, teach
+    from r1det.detection.service.config import DetectorServiceConfig
+    from r1det.perception.gaze import GazeConfig
+
+    ncfg = NamingBenchConfig(train_frames=cfg.train_frames)
+    scfg = DetectorServiceConfig()
+    gaze = GazeConfig(width=sim.config.width, height=sim.config.height)
+    home = None
+    per = {}
+    t0 = time.perf_counter()
+    for k, inst in enumerate(sim.catalog.test):
+        per[inst.name] = teach(sim, detector, inst.name, ncfg.teach_seed + k, home, ncfg, scfg, gaze)
+        if home is None:
+            home = _pose(sim.scene.home)
+        print(f"  taught {inst.name}: {per[inst.name]['samples']} samples, learned {per[inst.name]['learned']}",
+              file=sys.stderr)
+    ious = [v for r in per.values() for v in r["ious"]]
+    return {"seconds": time.perf_counter() - t0, "learned": sum(r["learned"] for r in per.values()),
+            "blob_iou_mean": float(np.mean(ious)) if ious else float("nan"),
+            "blob_iou0.7_frac": float(np.mean(np.asarray(ious) >= 0.7)) if ious else float("nan"),
+            "train_s": {n: r["train_s"] for n, r in per.items()}}
+
+
+def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, seed: int) -> dict[str, Any]:
+    from r1det.bench.detector_eval import predict_online
+    from r1det.bench.refinement_loop import Wiring, explore, perturbed
+    from r1det.refinement.exploration import load_trajectory
+    from r1det.refinement.selection import SelectorConfig
+
+    names = [i.name for i in sim.catalog.groups[g]]
+    traj = load_trajectory()
+    tour = perturbed(traj, np.random.default_rng([seed, g, 31]), cfg.view_jitter_deg)
+    snap.restore()
+    b = explore(sim, detector, tour, g, "B", record_only=True, score_every=cfg.score_every, desc=f"group {g} tour B")
+    out: dict[str, Any] = {"objects": names, "frames_B": len(b.frames), "before_B": _map(b.dets, b.frames, names)}
+    wirings = {"weak": (Wiring(), None), "paper_thresholds": (Wiring(), SelectorConfig(0.3, 0.4, 0.1)),
+               "al_only": (Wiring(self_labels=False, asks="human"), None),
+               "ssl_only": (Wiring(self_labels=True, asks="none"), None)}
+    frames_a = None
+    for variant in cfg.variants:
+        snap.restore()
+        if variant == "full":
+            assert frames_a is not None  # "weak" runs first
+            samples = [(f.image, list(zip(f.labels, f.boxes))) for f in frames_a]
+            exp = None
+        else:
+            wiring, thresholds = wirings[variant]
+            exp = explore(sim, detector, traj, g, "A", wiring, thresholds, score_every=cfg.score_every,
+                          desc=f"group {g} explore A ({variant})")
+            samples = exp.samples()
+            if variant == "weak":
+                frames_a, dets_before = exp.frames, exp.dets
+                out.update(frames_A=len(frames_a), before_A=_map(dets_before, frames_a, names))
+        t0 = time.perf_counter()
+        detector.refine(samples)
+        update_s = time.perf_counter() - t0
+        assert frames_a is not None
+        row: dict[str, Any] = {
+            "after_A": _map(predict_online(detector, frames_a, f"group {g} {variant}: score A"), frames_a, names),
+            "after_B": _map(predict_online(detector, b.frames, f"group {g} {variant}: score B"), b.frames, names),
+            "images": len(samples), "update_s": update_s}
+        if exp is not None:
+            by_seq = dict(zip(exp.seqs, exp.frames))
+            tea, sel, trk = exp.counts["teacher"], exp.counts["selector"], exp.counts["tracker"]
+            row.update(
+                manual_images=tea["images_annotated"], manual_boxes=tea["boxes_drawn"],
+                al_images=sel["asked"]["total"], al_boxes=exp.asked_boxes, ssl_images=sel["self_labelled"],
+                by=exp.by_annotator(), tracker_answers=trk["answered_by_tracker"],
+                tracker_map=_label_map(exp.labelled, by_seq, names, {"tracker"}),
+                pseudo_map=_label_map(exp.labelled, by_seq, names, {"self", "tracker", "teacher"}),
+                explore_sim_s=exp.sim_s, explore_wall_s=exp.wall_s, scored=exp.counts["scored"],
+                pauses=exp.counts["controls"]["pause"], explorer=exp.counts["explorer"]["state"])
+        out[variant] = row
+        print(f"  group {g} {variant}: A {out['before_A']:.3f} -> {row['after_A']:.3f}, "
+              f"B {out['before_B']:.3f} -> {row['after_B']:.3f}, {row['images']} images"
+              + (f" ({row['manual_images']} from the teacher)" if exp is not None else ""), file=sys.stderr)
+    snap.restore()
+    return out
+
+
+def run(cfg: RefinementBenchConfig, weights: Path) -> dict[str, Any]:
+    """Run the protocol; returns the JSON dictionary."""
+    import torch
+
+    from r1det.detection.offline.extractor import FeatureExtractor
+    from r1det.detection.online.detector import OnlineDetector
+    from r1det.sim import SimConfig, Simulator
+
+    t_start = time.perf_counter()
+    torch.set_num_threads(cfg.threads)
+    load_before = os.getloadavg()
+    extractor = FeatureExtractor.from_weights(weights)
+    seeds: dict[str, Any] = {}
+    for seed in cfg.seeds:
+        print(f"seed {seed}: supervised phase on the 21 test objects", file=sys.stderr)
+        with Simulator(SimConfig(width=320, height=240, seed=seed, catalog_seed=seed)) as sim, \
+                tempfile.TemporaryDirectory(prefix="r1det-bench-refinement-") as tmp:
+            detector = OnlineDetector(extractor)
+            supervised = _supervised(sim, detector, cfg)
+            snap = _Snapshot(detector, Path(tmp))
+            groups = {str(g): _group(sim, detector, snap, g, cfg, seed) for g in cfg.groups}
+        seeds[str(seed)] = {"supervised": supervised, "groups": groups}
+    return {"benchmark": "refinement", "config": dataclasses.asdict(cfg), "weights": str(weights),
+            "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                        "load_average_before": list(load_before), "load_average_after": list(os.getloadavg()),
+                        "python": platform.python_version(), "torch": torch.__version__},
+            "seeds": seeds, "summary": summarise(seeds, cfg), "total_s": time.perf_counter() - t_start}
+
+
+def _values(seeds: dict[str, Any], key: str, variant: str | None) -> np.ndarray:
+    """[seeds, groups] of ``key`` (a group's own field when ``variant`` is None, else the variant's)."""
+    return np.array([[(grp if variant is None else grp[variant])[key] for grp in s["groups"].values()]
+                     for s in seeds.values()], float)
+
+
+def summarise(seeds: dict[str, Any], cfg: RefinementBenchConfig) -> dict[str, Any]:
+    """Means over groups and seeds (and the spread over seeds of the group means) of every table's columns."""
+    def stat(a: np.ndarray) -> dict[str, Any]:
+        per_seed = np.nanmean(a, axis=1)
+        return {"mean": float(np.nanmean(a)), "seed_std": float(np.std(per_seed)),
+                "per_group": [float(v) for v in np.nanmean(a, axis=0)]}
+
+    out: dict[str, Any] = {"before_A": stat(_values(seeds, "before_A", None)),
+                           "before_B": stat(_values(seeds, "before_B", None))}
+    for v in cfg.variants:
+        keys = ["after_A", "after_B", "images", "update_s"]
+        if v != "full":
+            keys += ["manual_images", "manual_boxes", "al_images", "al_boxes", "ssl_images", "tracker_map",
+                     "pseudo_map"]
+        out[v] = {k: stat(_values(seeds, k, v)) for k in keys}
+    return out
+
+
+def format_tables(result: dict[str, Any]) -> str:
+    """Markdown: the goals, the three tables (our means per group beside the paper's) and the baselines."""
+    s, cfg = result["summary"], result["config"]
+    groups = cfg["groups"]
+    pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
+    lines = [f"Seeds {', '.join(map(str, cfg['seeds']))}; mean over them per group (paper's value in brackets).", "",
+             "**Table I: arrangement A (the exploration's frames)**", "",
+             "| group | before ref. mAP (%) | after ref. mAP (%) | manual annotations (images / boxes) |",
+             "|---|---|---|---|"]
+    w = s["weak"]
+    for k, g in enumerate(groups):
+        lines.append(f"| {g + 1} | {pct(s['before_A']['per_group'][k])} ({PAPER['before_A'][g]}) | "
+                     f"{pct(w['after_A']['per_group'][k])} ({PAPER['after_A'][g]}) | "
+                     f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f} "
+                     f"({PAPER['manual_images'][g]:g} / {PAPER['manual_boxes'][g]:g}) |")
+    lines += ["", "**Table II: the weak supervision**", "",
+              "| group | manual (images / boxes) | AL queries (images / boxes) | SSL images | tracker mAP (%) | "
+              "pseudo-label mAP (%) |", "|---|---|---|---|---|---|"]
+    for k, g in enumerate(groups):
+        manual = f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f}"
+        lines.append(f"| {g + 1} | {manual} | "
+                     f"{w['al_images']['per_group'][k]:.1f} / {w['al_boxes']['per_group'][k]:.1f} | "
+                     f"{w['ssl_images']['per_group'][k]:.1f} | {pct(w['tracker_map']['per_group'][k])} "
+                     f"({PAPER['tracker_map'][g]}) | {pct(w['pseudo_map']['per_group'][k])} |")
+    lines += ["", "**Table III: arrangement B, other view poses (generalisation)**", "",
+              "| group | before ref. mAP (%) | after ref. mAP (%) |", "|---|---|---|"]
+    for k, g in enumerate(groups):
+        lines.append(f"| {g + 1} | {pct(s['before_B']['per_group'][k])} ({PAPER['before_B'][g]}) | "
+                     f"{pct(w['after_B']['per_group'][k])} ({PAPER['after_B'][g]}) |")
+    lines += ["", "**Baselines (same model before refinement, same frames)**", "",
+              "| refinement | mAP A (%) | mAP B (%) | images used | of them manual |", "|---|---|---|---|---|",
+              f"| {VARIANT_TITLES['none']} | {pct(s['before_A']['mean'])} | {pct(s['before_B']['mean'])} | 0 | 0 |"]
+    for v in cfg["variants"]:
+        r = s[v]
+        manual = f"{r['manual_images']['mean']:.1f}" if "manual_images" in r else "all"
+        lines.append(f"| {VARIANT_TITLES[v]} | {pct(r['after_A']['mean'])} ± {pct(r['after_A']['seed_std'])} | "
+                     f"{pct(r['after_B']['mean'])} ± {pct(r['after_B']['seed_std'])} | {r['images']['mean']:.1f} | "
+                     f"{manual} |")
+    lines += ["", "**Goals** (means over the groups and seeds)", "", "| measure | paper | goal | measured | |",
+              "|---|---|---|---|---|"]
+    measured = {"before_A": s["before_A"]["mean"], "after_A": w["after_A"]["mean"],
+                "manual_images": w["manual_images"]["mean"], "after_B": w["after_B"]["mean"],
+                "tracker_map": w["tracker_map"]["mean"]}
+    for key, (op, goal) in GOALS.items():
+        m = measured[key]
+        ok = m <= goal if op == "<=" else m >= goal
+        paper = float(np.mean(PAPER[key]))
+        shown = f"{m:.2f}" if key == "manual_images" else pct(m)
+        goal_s = f"{goal:g}" if key == "manual_images" else pct(goal)
+        paper_s = f"{paper:.1f}"
+        lines.append(f"| {key} | {paper_s} | {op} {goal_s} | {shown} | {'pass' if ok else 'miss'} |")
+    return "\n".join(lines)
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    """Before / after mAP per group on A and B (ours and the paper's), one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s, groups = result["summary"], result["config"]["groups"]
+    x = np.arange(len(groups))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, arr in zip(axes, "AB"):
+        before = [100 * v for v in s[f"before_{arr}"]["per_group"]]
+        after = [100 * v for v in s["weak"][f"after_{arr}"]["per_group"]]
+        ax.bar(x - 0.2, before, 0.4, label="before refinement", color="#c54")
+        ax.bar(x + 0.2, after, 0.4, label="after refinement", color="#4a7")
+        ax.plot(x - 0.2, [PAPER[f"before_{arr}"][g] for g in groups], "k_", ms=14, mew=2, label="paper")
+        ax.plot(x + 0.2, [PAPER[f"after_{arr}"][g] for g in groups], "k_", ms=14, mew=2)
+        ax.set_xticks(x, [f"group {g + 1}" for g in groups])
+        ax.set_title(f"arrangement {arr}" + (" (exploration frames)" if arr == "A" else " (other view poses)"))
+        ax.set_ylim(0, 100)
+    axes[0].set_ylabel("mAP (%)")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="r1det bench refinement", description=(__doc__ or "").split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true",
+                   help="one seed, 40 frames per object, the system and full supervision")
+    p.add_argument("--seeds", default=None, help="comma-separated seeds (default 0,1,2; --quick: 0)")
+    p.add_argument("--groups", default=None, help="comma-separated test groups 0-4 (default all)")
+    p.add_argument("--train-frames", type=int, default=None, help="hand-held frames per object")
+    p.add_argument("--variants", default=None, help=f"comma-separated refinements among {','.join(VARIANTS)}")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
+    p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
+    p.add_argument("--json", type=Path, default=Path("bench_refinement.json"), metavar="FILE",
+                   help="write the results here (default bench_refinement.json); the figure goes next to it")
+    return p
+
+
+def _ints(text: str, what: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"--{what} expects comma-separated integers, got {text!r}") from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from r1det.detection.offline.extractor import shipped_weights_path
+
+    p = _parser()
+    a = p.parse_args(argv)
+    try:
+        given: dict[str, Any] = {}
+        if a.seeds is not None:
+            given["seeds"] = _ints(a.seeds, "seeds")
+        if a.groups is not None:
+            given["groups"] = _ints(a.groups, "groups")
+        if a.variants is not None:
+            given["variants"] = tuple(v.strip() for v in a.variants.split(",") if v.strip())
+        for key in ("train_frames", "threads"):
+            if getattr(a, key) is not None:
+                given[key] = getattr(a, key)
+        cfg = RefinementBenchConfig.quick(**given) if a.quick else RefinementBenchConfig(**given)
+        weights = Path(a.weights) if a.weights is not None else shipped_weights_path()
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    if not weights.is_file():
+        p.error(f"--weights {weights}: no such file")
+    result = run(cfg, weights)
+    figure = a.json.with_suffix(".png")
+    result["plot"] = str(figure)
+    a.json.parent.mkdir(parents=True, exist_ok=True)
+    plot(result, figure)
+    tmp = a.json.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    os.replace(tmp, a.json)
+    print(f"r1det bench refinement{' --quick' if a.quick else ''}: seeds {cfg.seeds}, groups {cfg.groups}, "
+          f"{cfg.train_frames} hand-held frames per object; {result['total_s']:.0f} s")
+    print(format_tables(result))
+    print(f"JSON {a.json}; figure {figure}")
+    sys.stdout.flush()
+    return 0
