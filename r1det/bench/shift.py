@@ -4,13 +4,14 @@ The on-line detector learns the 21 test objects from hand-held frames (``r1det b
 supervised phase: ``--train-frames`` per object over the five motions, ground-truth boxes, the shipped
 off-line stage), then is scored, without any refinement, on head-camera views of each test group's
 table in one arrangement (A by default): with every factor of :mod:`r1det.sim.shift` on (the default
-scene), with each factor off in turn, and with none (the plain table). The views (head poses) are the
-same in every row. A group is scored on its own objects (VOC07 mAP at IoU 0.5): a detection of one of
-them is a false positive wherever that object is not, a distractor included, and detections of the
-other groups' objects are left out, as the paper scores a group's sequence.
+scene), with each factor off in turn (its cost among the others), with each factor alone (its cost on
+the plain table) and with none (the plain table). The views (head poses) are the same in every row.
+A group is scored on its own objects (VOC07 mAP at IoU 0.5): a detection of one of them is a false
+positive wherever that object is not, a distractor included, and detections of the other groups'
+objects are left out, as the paper scores a group's sequence.
 
-Prints a table (rows: scenes, columns: groups and their mean), writes JSON and a PNG figure (mean mAP
-per row), and with ``--sheet`` a picture of one view per factor.
+Prints a table (rows: scenes, columns: groups and their mean) and writes JSON and a PNG figure (mean mAP
+per row). ``r1det sim shift`` draws one view per factor.
 """
 from __future__ import annotations
 
@@ -60,11 +61,13 @@ class ShiftBenchConfig:
 
 
 def scenes() -> list[tuple[str, tuple[str, ...]]]:
-    """The rows: (label, factors on): every factor, each one off, none."""
+    """The rows: (label, factors on): every factor, each one off (its cost among the others), each one alone
+    (its cost on the plain table), none."""
     from r1det.sim.shift import SHIFT_FACTORS
 
     rows = [("all factors", SHIFT_FACTORS)]
     rows += [(f"without {f}", tuple(x for x in SHIFT_FACTORS if x != f)) for f in SHIFT_FACTORS]
+    rows += [(f"{f} only", (f,)) for f in SHIFT_FACTORS]
     rows.append(("plain table (none)", ()))
     return rows
 
@@ -156,15 +159,16 @@ def plot(result: dict[str, Any], path: Path) -> None:
 
     labels = list(result["rows"])
     means = [result["rows"][k]["map"]["mean"] for k in labels]
-    fig, ax = plt.subplots(figsize=(8, 3.8))
-    ax.barh(labels[::-1], means[::-1], color=["#888"] + ["#4a7"] * (len(labels) - 2) + ["#c54"])
-    ax.axvspan(0.14, 0.58, color="#fd8", alpha=0.35, label="paper, before refinement (14-58 %)")
+    fig, ax = plt.subplots(figsize=(8, 5.2))
+    colours = ["#c54"] + ["#4a7" if k.startswith("without") else "#48c" for k in labels[1:-1]] + ["#888"]
+    ax.barh(labels[::-1], means[::-1], color=colours[::-1])
+    ax.axvspan(0.14, 0.58, color="#fd8", alpha=0.35, zorder=0, label="paper, before refinement (14-58 %)")
     ax.axvline(0.60, color="k", ls="--", lw=1, label="goal: at most 0.60 with all factors")
     for y, v in enumerate(means[::-1]):
         ax.text(v + 0.01, y, f"{v:.2f}", va="center", fontsize=8)
     ax.set_xlim(0, 1)
     ax.set_xlabel(f"mean mAP over the 5 groups, arrangement {result['config']['arrangement']}, before refinement")
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
     tmp = path.with_suffix(".tmp.png")
     fig.savefig(tmp, dpi=110)

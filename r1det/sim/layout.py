@@ -12,7 +12,7 @@ GAP_M = 0.02
 #: Gap (metres) between the footprints of two objects placed side by side on a cluttered table.
 TOUCH_GAP_M = (0.0, 0.012)
 #: Share of the objects (after the first) a cluttered layout puts against one already placed.
-CLUSTER_SHARE = 0.7
+CLUSTER_SHARE = 0.5
 #: How far from the robot's line of sight (radians) a clustered object is put in front of the one it
 #: touches: near the line of sight, one hides part of the other.
 CLUSTER_SPREAD = 0.6

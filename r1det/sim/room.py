@@ -56,14 +56,14 @@ class RoomLook:
 
 
 def draw_room_look(rng: np.random.Generator) -> RoomLook:
-    """A random look: 2700-8500 K, the main light at 35-100 % from any side 25-75 degrees above the horizon
+    """A random look: 2700-8500 K, the main light at 45-100 % from any side 30-75 degrees above the horizon
     (it may come from behind the objects and leave their visible faces dark), a dimmer fill, one of the
     table surfaces, a wall paint and a floor tint."""
     az = rng.uniform(-np.pi, np.pi)
-    el = np.radians(rng.uniform(25.0, 75.0))
+    el = np.radians(rng.uniform(30.0, 75.0))
     d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)])
     return RoomLook(
-        kelvin=float(rng.uniform(2700.0, 8500.0)), main_level=float(rng.uniform(0.35, 1.0)),
+        kelvin=float(rng.uniform(2700.0, 8500.0)), main_level=float(rng.uniform(0.45, 1.0)),
         main_dir=(float(d[0]), float(d[1]), float(d[2])),
         fill_level=float(rng.uniform(0.1, 0.5)),
         fill_pos=(float(rng.uniform(0.2, 1.2)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(1.8, 2.4))),

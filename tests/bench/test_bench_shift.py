@@ -10,8 +10,10 @@ from r1det.sim.shift import SHIFT_FACTORS
 def test_rows_turn_each_factor_off_once():
     rows = scenes()
     assert rows[0] == ("all factors", SHIFT_FACTORS) and rows[-1] == ("plain table (none)", ())
-    for (label, factors), off in zip(rows[1:-1], SHIFT_FACTORS):
+    n = len(SHIFT_FACTORS)
+    for (label, factors), off in zip(rows[1:1 + n], SHIFT_FACTORS):
         assert label == f"without {off}" and set(factors) == set(SHIFT_FACTORS) - {off}
+    assert rows[1 + n:-1] == [(f"{f} only", (f,)) for f in SHIFT_FACTORS]
     assert SCENES == [label for label, _ in rows]
 
 

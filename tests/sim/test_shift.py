@@ -69,7 +69,7 @@ def test_viewpoint_puts_the_objects_farther_away_and_smaller(sim):
     assert np.median(far_px) < 0.75 * np.median(near_px)
 
 
-def test_poses_rest_on_the_table_and_most_are_new(sim):
+def test_poses_rest_on_the_table_and_each_stable_pose_occurs(sim):
     seen: dict[str, set[str]] = {}
     for seed in range(6):
         for g, a in SCENES:
@@ -89,7 +89,7 @@ def test_clutter_adds_distractors_without_boxes_and_objects_touch(sim):
     lookalikes = total = touching = overlapping = 0
     for g, a in SCENES:
         info = sim.scene_table(g, a, shift=("clutter",))
-        assert 2 <= len(info.distractors) <= 3 and set(info.distractors) <= pretrain
+        assert 1 <= len(info.distractors) <= 2 and set(info.distractors) <= pretrain
         categories = {sim.catalog.get(n).category for n in info.objects}
         lookalikes += sum(sim.catalog.get(n).category in categories for n in info.distractors)
         total += len(info.distractors)
