@@ -90,6 +90,8 @@ class RefinementBenchConfig:
             raise ValueError(f"variants must include 'weak' and be among {VARIANTS}; got {self.variants}")
         if self.train_frames < 1 or self.score_every < 1 or self.threads < 1:
             raise ValueError("train_frames, score_every and threads must be >= 1")
+        # "weak" first: its exploration's frames are every variant's test set
+        object.__setattr__(self, "variants", tuple(v for v in VARIANTS if v in self.variants))
 
     @classmethod
     def quick(cls, **overrides: Any) -> RefinementBenchConfig:
@@ -178,7 +180,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 frames_a, dets_before = exp.frames, exp.dets
                 out.update(frames_A=len(frames_a), before_A=_map(dets_before, frames_a, names))
         t0 = time.perf_counter()
-        detector.refine(samples)
+        if samples:  # no annotation at all (e.g. nothing sure enough to self-label): the model stays
+            detector.refine(samples)
         update_s = time.perf_counter() - t0
         assert frames_a is not None
         row: dict[str, Any] = {

@@ -161,7 +161,6 @@ def explore(sim, detector, trajectory: Trajectory, group: int, arrangement: str,
     trk.propagate()
     out = Exploration()
     images: dict[int, np.ndarray] = {}
-    gt_boxes: dict[int, int] = {}
     controls: list[str] = []
     t0 = float(sim.data.time)
     explorer.start(0.0)
@@ -208,7 +207,6 @@ def explore(sim, detector, trajectory: Trajectory, group: int, arrangement: str,
             continue
         seq = frame.seq
         images[seq] = cam.rgb
-        gt_boxes[seq] = len(labels)
         tea.add_truth(GroundTruth(seq=seq, stamp=now[0], image_seq=seq, camera="head", boxes=boxes, labels=labels,
                                   visible_px=np.array([g.visible_px for g in gt], np.int32)))
         image = Image(seq=seq, stamp=now[0], width=w, height=h, encoding="rgb8", data=cam.rgb)
