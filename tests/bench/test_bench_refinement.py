@@ -59,3 +59,67 @@ def test_tables_put_the_papers_numbers_beside_ours_and_judge_the_goals():
     assert "| after_B | 69.9 | >= 80.0 | 80.0 | pass |" in text
     assert "| manual_images | 4.0 | <= 3 | 3.00 | pass |" in text
     assert set(VARIANTS) >= {"weak", "full"} and len(PAPER["after_A"]) == 5
+
+
+@pytest.fixture(scope="module")
+def taught():
+    """A simulator and a detector taught group 0's objects in hand (ground-truth boxes, 6 frames each)."""
+    from r1det.detection.offline.extractor import FeatureExtractor
+    from r1det.detection.online.detector import OnlineDetector
+    from r1det.sim import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(width=320, height=240))
+    detector = OnlineDetector(FeatureExtractor.from_weights(None))
+    for inst in sim.catalog.groups[0]:
+        sim.scene_handheld(inst.name, "mixed", seed=1)
+        pairs = []
+        while len(pairs) < 6:
+            for _ in range(5):
+                sim.step()
+            cam = sim.render(("head",)).cameras["head"]
+            pairs += [(cam.rgb, np.array(g.box, np.float32)) for g in cam.gt if g.label == inst.name]
+        detector.train(inst.name, pairs)
+    yield sim, detector
+    sim.close()
+
+
+def _short_tour():
+    import dataclasses
+
+    traj = load_trajectory()
+    steps = tuple(dataclasses.replace(s, dwell=1.0) for s in traj.steps[:2])
+    return dataclasses.replace(traj, steps=steps, frames=4)
+
+
+def test_an_exploration_answers_each_ask_by_tracker_or_teacher_and_pauses_for_the_teacher(taught):
+    from r1det.bench.refinement_loop import explore
+
+    sim, detector = taught
+    exp = explore(sim, detector, _short_tour(), 0, "A", Wiring())
+    c = exp.counts
+    names = {i.name for i in sim.catalog.groups[0]}
+    assert c["explorer"]["state"] == "finished" and c["cut"] == 0
+    assert c["scored"] == len(exp.frames) == len(exp.seqs) == len(exp.dets) >= 8
+    assert all(set(f.labels) <= names for f in exp.frames)  # distractors have no box
+    sel, trk, tea = c["selector"], c["tracker"], c["teacher"]
+    assert sel["seen"] == c["scored"] and sel["asked"]["total"] > 0
+    assert trk["asks"] == sel["asked"]["total"]
+    assert tea["images_annotated"] == trk["sent_to_human"] >= 1  # every ask that reached the human was answered
+    assert c["controls"]["pause"] == c["controls"]["resume"] >= 1
+    by = exp.by_annotator()
+    assert set(by) <= {"self", "tracker", "teacher"} and by.get("teacher", 0) >= 1
+    assert set(exp.labelled) <= set(exp.seqs)
+    for lab in exp.labelled.values():
+        assert lab.image.shape == (240, 320, 3) and len(lab.boxes) == len(lab.labels)
+    assert len(exp.samples()) == len(exp.labelled)
+
+
+def test_active_learning_alone_sends_every_ask_to_the_teacher_and_a_tour_only_scores(taught):
+    from r1det.bench.refinement_loop import explore
+
+    sim, detector = taught
+    al = explore(sim, detector, _short_tour(), 0, "A", Wiring(self_labels=False, asks="human"))
+    assert al.counts["teacher"]["images_annotated"] == al.counts["selector"]["asked"]["total"] > 0
+    assert al.counts["tracker"]["asks"] == 0 and set(al.by_annotator()) == {"teacher"}
+    tour = explore(sim, detector, _short_tour(), 0, "B", record_only=True)
+    assert tour.frames and not tour.labelled and tour.counts["selector"]["seen"] == 0
