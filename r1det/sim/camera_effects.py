@@ -12,7 +12,10 @@ Three effects, in the order light meets them:
    brighter or darker from one moment to the next. The gain works on linear light (sRGB gamma 2.2).
    There is no auto white balance: a warm or cool room keeps its colour cast, as with a fixed white balance.
 3. **Sensor noise.** Shot noise (variance proportional to the signal) plus read noise, per pixel and
-   channel, drawn from a random stream keyed by the frame's seq, so a render is reproducible.
+   channel. Drawing 230 000 normal numbers a frame took 4 ms of CPU here, more than half the render, so
+   each camera draws a bank of :data:`NOISE_BANK` noise images once (seeded) and a frame takes a window of
+   one of them at an offset drawn from the frame's random stream (keyed by the frame's seq): reproducible,
+   and two frames share their noise only if they draw the same image and offset (1 in 4356).
 
 The effects change only the colour image: depth and ground truth stay those of the render.
 """
@@ -26,6 +29,11 @@ import numpy as np
 #: Shutter time in seconds (half the frame period of a 30 frames/s camera).
 EXPOSURE_S = 1.0 / 60.0
 _GAMMA = 2.2
+#: Noise images drawn once per camera, and the margin (pixels) a frame's window may move within one.
+NOISE_BANK = 4
+NOISE_MARGIN = 32
+#: Linear light of each 8-bit sRGB level (gamma 2.2).
+_LINEAR = ((np.arange(256) / 255.0) ** _GAMMA).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,17 @@ class CameraEffects:
         self.gain: float | None = None
         self.bias = 0.0
         self._last_t: float | None = None
+        self._bank: np.ndarray | None = None  # float32 [NOISE_BANK, H + margin, W + margin, 3], N(0, 1)
+
+    def _noise(self, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+        """Standard normal noise float32 ``shape``: a window of the bank at an offset drawn from ``rng``."""
+        h, w = shape[0], shape[1]
+        m = NOISE_MARGIN
+        if self._bank is None or self._bank.shape[1:3] != (h + m, w + m):
+            bank_rng = np.random.default_rng(20_141)  # fixed: the frame's stream picks the window
+            self._bank = bank_rng.standard_normal((NOISE_BANK, h + m, w + m, 3), dtype=np.float32)
+        k, dy, dx = int(rng.integers(NOISE_BANK)), int(rng.integers(m + 1)), int(rng.integers(m + 1))
+        return self._bank[k, dy:dy + h, dx:dx + w]
 
     def reset(self) -> None:
         """A new scene: the exposure settles afresh on the first frame."""
@@ -101,8 +120,7 @@ class CameraEffects:
         cfg = self.config
         kernel = blur_kernel(*sweep_px)
         img = cv2.filter2D(rgb, -1, kernel, borderType=cv2.BORDER_REFLECT) if kernel is not None else rgb
-        linear = (img.astype(np.float32) * (1.0 / 255.0)) ** _GAMMA
-        mean = float(linear.mean())
+        mean = float(_LINEAR[img[::4, ::4]].mean())  # metering on every 16th pixel
         target = float(np.clip(cfg.ae_target / max(mean, 1e-4), *cfg.ae_gain))
         dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
         self._last_t = t
@@ -114,7 +132,11 @@ class CameraEffects:
         else:
             self.gain += (target - self.gain) * (1.0 - np.exp(-dt / cfg.ae_time_s))
         gain = float(np.clip(self.gain * np.exp(self.bias), *cfg.ae_gain))
-        out = np.clip(linear * gain, 0.0, 1.0) ** (1.0 / _GAMMA) * 255.0
-        sigma = np.sqrt(cfg.read_noise ** 2 + cfg.shot_noise * out)
-        out += sigma * rng.standard_normal(out.shape, dtype=np.float32)
-        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        # the exposure and the noise's spread are functions of the 8-bit level: two 256-entry tables
+        level = (np.clip(_LINEAR * gain, 0.0, 1.0) ** (1.0 / _GAMMA) * 255.0).astype(np.float32)
+        spread = np.sqrt(cfg.read_noise ** 2 + cfg.shot_noise * level).astype(np.float32)
+        out = level[img]
+        out += spread[img] * self._noise(img.shape, rng)
+        out += 0.5
+        np.clip(out, 0, 255, out=out)
+        return out.astype(np.uint8)
