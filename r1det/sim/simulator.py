@@ -280,7 +280,7 @@ class Simulator:
         # factor the lowest corner of the object's geoms, since a lying mug rests on its body, not on its box
         rest = [float(-(w.object_corners[n] @ r.T)[:, 2].min()) if "poses" in factors else float(h[2])
                 for n, r, h in zip(on_table, rots, half)]
-        layout = table_layout([ObjectGeometry(tuple(float(v) for v in h)) for h in half], rng,  # type: ignore[arg-type]
+        layout = table_layout([ObjectGeometry((float(h[0]), float(h[1]), float(h[2]))) for h in half], rng,
                               area=area_for(factors), cluster="clutter" in factors,
                               yaw_range=np.pi if "poses" in factors else 0.8)
         for n, r, z, (x, y, yaw) in zip(on_table, rots, rest, layout):
