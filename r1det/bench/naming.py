@@ -154,11 +154,15 @@ def teach(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig, scf
     collect_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     learned = collector.done
-    if learned:
-        detector.train(name, collector.samples)
+    fit_s = 0.0
+    if learned:  # train() split in its two halves: the service extracts while collecting, then fits
+        prepared = detector.prepare(name, collector.samples)
+        t2 = time.perf_counter()
+        detector.train_prepared(name, prepared)
+        fit_s = time.perf_counter() - t2
     return {"learned": learned, "frames_rendered": frames, "samples": collector.count, "refused": collector.refused,
             "ious": [round(v, 4) for v in ious], "collect_s": round(collect_s, 2),
-            "train_s": round(time.perf_counter() - t1, 2)}
+            "train_s": round(time.perf_counter() - t1, 2), "fit_s": round(fit_s, 3)}
 
 
 def name_it(sim, detector, name: str, seed: int, home, cfg: NamingBenchConfig) -> dict[str, Any]:

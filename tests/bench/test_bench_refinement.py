@@ -40,7 +40,7 @@ def test_the_tour_moves_every_pose_a_little_within_the_limits():
 def _result(groups=(0, 1)):
     per = [0.5, 0.7]
     stat = lambda v: {"mean": v, "seed_std": 0.01, "per_group": [v] * len(groups)}  # noqa: E731
-    weak = {k: stat(v) for k, v in {"after_A": 0.9, "after_B": 0.8, "images": 150.0, "update_s": 2.0,
+    weak = {k: stat(v) for k, v in {"after_A": 0.9, "after_B": 0.8, "images": 150.0, "update_s": 2.0, "extract_s": 9.0,
                                      "manual_images": 3.0, "manual_boxes": 9.0, "al_images": 40.0,
                                      "al_boxes": 120.0, "ssl_images": 60.0, "tracker_map": 0.95,
                                      "pseudo_map": 0.9}.items()}
