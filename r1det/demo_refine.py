@@ -49,10 +49,12 @@ def say(manager, sentence: str) -> str:
 
 
 def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 180.0,
-                     figure: Path | None = None, human: str = "teacher") -> tuple[LiveResult, LiveResult] | None:
+                     figure: Path | None = None, human: str = "teacher",
+                     classes: list[str] | None = None) -> tuple[LiveResult, LiveResult] | None:
     """Explore ``group``'s table-top ``arrangement`` and refine; the (before, after) scores, or None if the
     refinement did not run to its end. Prints the story as it goes. ``human``: who answers the tracker's asks,
-    the simulated ``teacher`` or a person on the web ``annotator``."""
+    the simulated ``teacher`` or a person on the web ``annotator``. ``classes``: the classes scored (default:
+    every class the detector knows; ``r1det bench refinement --live`` scores a group on its own objects)."""
     clients = {name: node.rpc_client(port, timeout=30) for name, port in (
         ("sim", "/sim/rpc"), ("manager", "/manager/rpc"), ("detector", "/detection/rpc"),
         ("explorer", "/exploration/rpc"), ("selector", "/WSModule/rpc"), ("tracker", "/AnnotationsPropagator/rpc"),
@@ -63,7 +65,8 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
     after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
     annotations = AnnotationLog(node, "/demo/log", ["/WSModule/annotations:o", "/AnnotationsPropagator/annotations:o"])
     try:
-        classes = rpc_status(clients["detector"]).get("classes", [])
+        if classes is None:
+            classes = rpc_status(clients["detector"]).get("classes", [])
         print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
         clients["sim"].call(f"scene table {group} {arrangement}")
         time.sleep(1.0)  # frames of the person's scene still on their way through the detector

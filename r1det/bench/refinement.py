@@ -373,7 +373,33 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--json", type=Path, default=Path("bench_refinement.json"), metavar="FILE",
                    help="write the results here (default bench_refinement.json); the figure goes next to it")
+    p.add_argument("--live", action="store_true",
+                   help="Table I over the real processes and bus (the demo's manifest) instead of in one process")
+    p.add_argument("--against", type=Path, default=None, metavar="FILE",
+                   help="with --live: an in-process run's JSON to compare Table I with")
     return p
+
+
+def _main_live(a: argparse.Namespace, cfg: RefinementBenchConfig) -> int:
+    from r1det.bench.refinement_live import agreement, run_live
+
+    t0 = time.perf_counter()
+    live = run_live(cfg.seeds, cfg.groups)
+    result: dict[str, Any] = {"benchmark": "refinement --live", "config": dataclasses.asdict(cfg), "seeds": live,
+                              "total_s": time.perf_counter() - t0}
+    if a.against is not None:
+        result["agreement"] = rows = agreement(live, json.loads(a.against.read_text())["seeds"])
+        print("| seed | group | before live / in-process | after live / in-process |\n|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['seed']} | {int(r['group']) + 1} | "
+                  f"{r['before_live']:.3f} / {r['before']:.3f} | {r['after_live']:.3f} / {r['after']:.3f} |")
+    a.json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.json.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=2, default=str))
+    os.replace(tmp, a.json)
+    print(f"r1det bench refinement --live: seeds {cfg.seeds}, groups {cfg.groups}; {result['total_s']:.0f} s; "
+          f"JSON {a.json}")
+    return 0
 
 
 def _ints(text: str, what: str) -> tuple[int, ...]:
@@ -405,6 +431,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error(str(exc))
     if not weights.is_file():
         p.error(f"--weights {weights}: no such file")
+    if a.against is not None and not a.live:
+        p.error("--against compares a --live run with an in-process one; give --live too")
+    if a.live:
+        return _main_live(a, cfg)
     result = run(cfg, weights)
     figure = a.json.with_suffix(".png")
     result["plot"] = str(figure)

@@ -123,3 +123,19 @@ def test_active_learning_alone_sends_every_ask_to_the_teacher_and_a_tour_only_sc
     assert al.counts["tracker"]["asks"] == 0 and set(al.by_annotator()) == {"teacher"}
     tour = explore(sim, detector, _short_tour(), 0, "B", record_only=True)
     assert tour.frames and not tour.labelled and tour.counts["selector"]["seen"] == 0
+
+
+def test_the_live_run_gets_the_demo_manifest_with_the_seed_and_compares_table_one():
+    from r1det.bench.refinement_live import agreement, with_seed
+    from r1det.launcher import load_manifest
+
+    demo = load_manifest("demo")
+    seeded = with_seed(demo, 2)
+    sim = next(m for m in seeded.modules if m.kind == "sim")
+    assert sim.config["seed"] == 2 and sim.config["catalog_seed"] == 2
+    assert [m.name for m in seeded.modules] == [m.name for m in demo.modules]
+    assert seeded.connections == demo.connections
+    live = {"0": {"groups": {"1": {"before_A": 0.4, "after_A": 0.85}, "2": {"error": "did not end"}}}}
+    ref = {"0": {"groups": {"1": {"before_A": 0.5, "weak": {"after_A": 0.9}}}}}
+    [row] = agreement(live, ref)
+    assert row["group"] == "1" and row["d_before"] == pytest.approx(-0.1) and row["d_after"] == pytest.approx(-0.05)
