@@ -151,8 +151,12 @@ def _supervised(sim, detector, cfg: RefinementBenchConfig) -> dict[str, Any]:
             "collect_s": {n: r["collect_s"] for n, r in per.items()}}
 
 
-def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, seed: int) -> dict[str, Any]:
+def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, seed: int,
+           examples: list | None = None) -> dict[str, Any]:
+    """One test group's tour of B, refinements on A and their scores; with ``examples`` (a list), the busiest
+    frame of A and of B with the detections before and after the system's refinement is appended to it."""
     from r1det.bench.detector_eval import predict_online
+    from r1det.bench.refinement_figures import example
     from r1det.bench.refinement_loop import Wiring, explore, perturbed
     from r1det.refinement.exploration import load_trajectory
     from r1det.refinement.selection import SelectorConfig
@@ -191,10 +195,13 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
             detector.refine_prepared(prepared)
             extract_s, update_s = t1 - t0, time.perf_counter() - t1
         assert frames_a is not None
-        row: dict[str, Any] = {
-            "after_A": _map(predict_online(detector, frames_a, f"group {g} {variant}: score A"), frames_a, names),
-            "after_B": _map(predict_online(detector, b.frames, f"group {g} {variant}: score B"), b.frames, names),
-            "images": len(samples), "extract_s": extract_s, "update_s": update_s}
+        after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
+        after_b = predict_online(detector, b.frames, f"group {g} {variant}: score B")
+        row: dict[str, Any] = {"after_A": _map(after_a, frames_a, names), "after_B": _map(after_b, b.frames, names),
+                               "images": len(samples), "extract_s": extract_s, "update_s": update_s}
+        if variant == "weak" and examples is not None:
+            examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),
+                                     example(g, "B", b.frames, b.dets, after_b, names)) if e is not None]
         if exp is not None:
             by_seq = dict(zip(exp.seqs, exp.frames))
             tea, sel, trk = exp.counts["teacher"], exp.counts["selector"], exp.counts["tracker"]
@@ -214,8 +221,9 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     return out
 
 
-def run(cfg: RefinementBenchConfig, weights: Path) -> dict[str, Any]:
-    """Run the protocol; returns the JSON dictionary."""
+def run(cfg: RefinementBenchConfig, weights: Path, examples: list | None = None) -> dict[str, Any]:
+    """Run the protocol; returns the JSON dictionary. With ``examples`` (a list), the first seed's example
+    frames (:class:`r1det.bench.refinement_figures.Example`) are appended to it."""
     import torch
 
     from r1det.detection.offline.extractor import FeatureExtractor
@@ -234,7 +242,8 @@ def run(cfg: RefinementBenchConfig, weights: Path) -> dict[str, Any]:
             detector = OnlineDetector(extractor)
             supervised = _supervised(sim, detector, cfg)
             snap = _Snapshot(detector, Path(tmp))
-            groups = {str(g): _group(sim, detector, snap, g, cfg, seed) for g in cfg.groups}
+            keep = examples if seed == cfg.seeds[0] else None
+            groups = {str(g): _group(sim, detector, snap, g, cfg, seed, keep) for g in cfg.groups}
         seeds[str(seed)] = {"supervised": supervised, "groups": groups}
     return {"benchmark": "refinement", "config": dataclasses.asdict(cfg), "weights": str(weights),
             "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
@@ -267,99 +276,6 @@ def summarise(seeds: dict[str, Any], cfg: RefinementBenchConfig) -> dict[str, An
     return out
 
 
-def format_tables(result: dict[str, Any]) -> str:
-    """Markdown: the goals, the three tables (our means per group beside the paper's) and the baselines."""
-    s, cfg = result["summary"], result["config"]
-    groups = cfg["groups"]
-    pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
-    lines = [f"Seeds {', '.join(map(str, cfg['seeds']))}; mean over them per group (paper's value in brackets).", "",
-             "**Table I: arrangement A (the exploration's frames)**", "",
-             "| group | before ref. mAP (%) | after ref. mAP (%) | manual annotations (images / boxes) |",
-             "|---|---|---|---|"]
-    w = s["weak"]
-    for k, g in enumerate(groups):
-        lines.append(f"| {g + 1} | {pct(s['before_A']['per_group'][k])} ({PAPER['before_A'][g]}) | "
-                     f"{pct(w['after_A']['per_group'][k])} ({PAPER['after_A'][g]}) | "
-                     f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f} "
-                     f"({PAPER['manual_images'][g]:g} / {PAPER['manual_boxes'][g]:g}) |")
-    lines += ["", "**Table II: the weak supervision**", "",
-              "| group | manual (images / boxes) | AL queries (images / boxes) | SSL images | tracker mAP (%) | "
-              "pseudo-label mAP (%) |", "|---|---|---|---|---|---|"]
-    for k, g in enumerate(groups):
-        manual = f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f}"
-        lines.append(f"| {g + 1} | {manual} | "
-                     f"{w['al_images']['per_group'][k]:.1f} / {w['al_boxes']['per_group'][k]:.1f} | "
-                     f"{w['ssl_images']['per_group'][k]:.1f} | {pct(w['tracker_map']['per_group'][k])} "
-                     f"({PAPER['tracker_map'][g]}) | {pct(w['pseudo_map']['per_group'][k])} |")
-    lines += ["", "**Table III: arrangement B, other view poses (generalisation)**", "",
-              "| group | before ref. mAP (%) | after ref. mAP (%) |", "|---|---|---|"]
-    for k, g in enumerate(groups):
-        lines.append(f"| {g + 1} | {pct(s['before_B']['per_group'][k])} ({PAPER['before_B'][g]}) | "
-                     f"{pct(w['after_B']['per_group'][k])} ({PAPER['after_B'][g]}) |")
-    lines += ["", "**Baselines (same model before refinement, same frames)**", "",
-              "| refinement | mAP A (%) | mAP B (%) | images used | of them manual |", "|---|---|---|---|---|",
-              f"| {VARIANT_TITLES['none']} | {pct(s['before_A']['mean'])} | {pct(s['before_B']['mean'])} | 0 | 0 |"]
-    for v in cfg["variants"]:
-        r = s[v]
-        manual = f"{r['manual_images']['mean']:.1f}" if "manual_images" in r else "all"
-        lines.append(f"| {VARIANT_TITLES[v]} | {pct(r['after_A']['mean'])} ± {pct(r['after_A']['seed_std'])} | "
-                     f"{pct(r['after_B']['mean'])} ± {pct(r['after_B']['seed_std'])} | {r['images']['mean']:.1f} | "
-                     f"{manual} |")
-    fits = [v for sd in result.get("seeds", {}).values() for v in sd["supervised"]["fit_s"].values()]
-    lines += ["", "**Speed** (2 CPU cores; the service extracts features while frames arrive, so what is left after "
-              "the last frame is the fit)", "", "| step | median | max | goal |", "|---|---|---|---|"]
-    if fits:
-        lines.append(f"| a class's fit after its last hand-held frame (s) | {np.median(fits):.2f} | {max(fits):.2f} | "
-                     "<= 1 |")
-    lines.append(f"| the update after an exploration (s), for {w['images']['mean']:.0f} images on average | "
-                 f"{w['update_s']['mean']:.2f} (mean) | | <= 5 |")
-    lines.append(f"| extracting those images' features, done during the exploration by the service (s) | "
-                 f"{w['extract_s']['mean']:.2f} (mean) | | |")
-    lines += ["", "**Goals** (means over the groups and seeds)", "", "| measure | paper | goal | measured | |",
-              "|---|---|---|---|---|"]
-    measured = {"before_A": s["before_A"]["mean"], "after_A": w["after_A"]["mean"],
-                "manual_images": w["manual_images"]["mean"], "after_B": w["after_B"]["mean"],
-                "tracker_map": w["tracker_map"]["mean"]}
-    for key, (op, goal) in GOALS.items():
-        m = measured[key]
-        ok = m <= goal if op == "<=" else m >= goal
-        paper = float(np.mean(PAPER[key]))
-        shown = f"{m:.2f}" if key == "manual_images" else pct(m)
-        goal_s = f"{goal:g}" if key == "manual_images" else pct(goal)
-        paper_s = f"{paper:.1f}"
-        lines.append(f"| {key} | {paper_s} | {op} {goal_s} | {shown} | {'pass' if ok else 'miss'} |")
-    return "\n".join(lines)
-
-
-def plot(result: dict[str, Any], path: Path) -> None:
-    """Before / after mAP per group on A and B (ours and the paper's), one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    s, groups = result["summary"], result["config"]["groups"]
-    x = np.arange(len(groups))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-    for ax, arr in zip(axes, "AB"):
-        before = [100 * v for v in s[f"before_{arr}"]["per_group"]]
-        after = [100 * v for v in s["weak"][f"after_{arr}"]["per_group"]]
-        ax.bar(x - 0.2, before, 0.4, label="before refinement", color="#c54")
-        ax.bar(x + 0.2, after, 0.4, label="after refinement", color="#4a7")
-        ax.plot(x - 0.2, [PAPER[f"before_{arr}"][g] for g in groups], "k_", ms=14, mew=2, label="paper")
-        ax.plot(x + 0.2, [PAPER[f"after_{arr}"][g] for g in groups], "k_", ms=14, mew=2)
-        ax.set_xticks(x, [f"group {g + 1}" for g in groups])
-        ax.set_title(f"arrangement {arr}" + (" (exploration frames)" if arr == "A" else " (other view poses)"))
-        ax.set_ylim(0, 100)
-    axes[0].set_ylabel("mAP (%)")
-    axes[0].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-
-
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="r1det bench refinement", description=(__doc__ or "").split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -372,7 +288,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
     p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--json", type=Path, default=Path("bench_refinement.json"), metavar="FILE",
-                   help="write the results here (default bench_refinement.json); the figure goes next to it")
+                   help="write the results here (default bench_refinement.json); the figures go next to it")
+    p.add_argument("--report", type=Path, default=None, metavar="FILE",
+                   help="write the markdown report here (e.g. docs/paper.md), its figures in img/ beside it")
     p.add_argument("--live", action="store_true",
                    help="Table I over the real processes and bus (the demo's manifest) instead of in one process")
     p.add_argument("--against", type=Path, default=None, metavar="FILE",
@@ -435,17 +353,29 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--against compares a --live run with an in-process one; give --live too")
     if a.live:
         return _main_live(a, cfg)
-    result = run(cfg, weights)
-    figure = a.json.with_suffix(".png")
-    result["plot"] = str(figure)
+    from r1det.bench.refinement_figures import plot_examples, plot_groups, plot_manual
+    from r1det.bench.refinement_report import format_tables, write_report
+
+    examples: list = []
+    result = run(cfg, weights, examples)
+    # figures beside the JSON, or in the report's img/ folder
+    stem = (a.report.parent / "img" / a.report.stem) if a.report is not None else a.json.with_suffix("")
+    figures = {k: stem.parent / f"{stem.name}_{k}.png" for k in ("groups", "manual", "examples")}
+    result["figures"] = {k: str(v) for k, v in figures.items()}
+    plot_groups(result, figures["groups"])
+    plot_manual(result, figures["manual"])
+    plot_examples(examples, figures["examples"])
     a.json.parent.mkdir(parents=True, exist_ok=True)
-    plot(result, figure)
     tmp = a.json.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=2))
     os.replace(tmp, a.json)
     print(f"r1det bench refinement{' --quick' if a.quick else ''}: seeds {cfg.seeds}, groups {cfg.groups}, "
           f"{cfg.train_frames} hand-held frames per object; {result['total_s']:.0f} s")
     print(format_tables(result))
-    print(f"JSON {a.json}; figure {figure}")
+    if a.report is not None:
+        command = "r1det bench refinement " + " ".join(argv if argv is not None else sys.argv[1:])
+        write_report(result, a.report, command.strip(), figures)
+        print(f"report {a.report}")
+    print(f"JSON {a.json}; figures {', '.join(str(v) for v in figures.values())}")
     sys.stdout.flush()
     return 0

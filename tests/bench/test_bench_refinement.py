@@ -1,11 +1,13 @@
 """``r1det bench refinement``: its settings, the tour's other view poses, the report's tables."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from r1det.bench.refinement import GOALS, PAPER, VARIANTS, RefinementBenchConfig, format_tables
+from r1det.bench.refinement import GOALS, PAPER, VARIANTS, RefinementBenchConfig
 from r1det.bench.refinement_loop import Wiring, perturbed
+from r1det.bench.refinement_report import format_tables
 from r1det.refinement.exploration import load_trajectory
 from r1det.robot import JOINT
 
@@ -59,6 +61,48 @@ def test_tables_put_the_papers_numbers_beside_ours_and_judge_the_goals():
     assert "| after_B | 69.9 | >= 80.0 | 80.0 | pass |" in text
     assert "| manual_images | 4.0 | <= 3 | 3.00 | pass |" in text
     assert set(VARIANTS) >= {"weak", "full"} and len(PAPER["after_A"]) == 5
+
+
+def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_much(tmp_path):
+    from r1det.bench.detector_eval import Dets
+    from r1det.bench.refinement_figures import Example, plot_examples, plot_groups, plot_manual
+    from r1det.bench.refinement_report import goal_rows, write_report
+
+    result = _result(groups=(0, 1))
+    result["summary"]["weak"]["after_A"]["mean"] = 0.85  # 5 points short of 90
+    result.update(machine={"cpu_count": 2, "torch": "x", "torch_threads": 2, "python": "3",
+                           "load_average_before": [1.0], "load_average_after": [2.0]}, total_s=600.0)
+    rows = {r["measure"]: r for r in goal_rows(result)}
+    assert not rows["after_A"]["ok"] and rows["after_A"]["short"] == pytest.approx(5.0)
+    assert rows["before_A"]["ok"] and rows["before_A"]["short"] == 0.0
+    img = np.zeros((40, 60, 3), np.uint8)
+    none: Dets = (np.zeros((0, 4), np.float32), np.zeros(0, np.float32), [])
+    one: Dets = (np.array([[5, 5, 30, 30]], np.float32), np.array([0.9], np.float32), ["mug_1"])
+    figures = {k: tmp_path / "img" / f"paper_{k}.png" for k in ("groups", "manual", "examples")}
+    plot_groups(result, figures["groups"])
+    plot_manual(result, figures["manual"])
+    plot_examples([Example(0, "A", img, none, one), Example(1, "B", img, one, one)], figures["examples"])
+    grid = cv2.imread(str(figures["examples"]))
+    assert grid.shape == (2 * (40 + 22 + 4), 4 * (60 + 4), 3)  # 2 groups x (A, B) x (before, after)
+    assert all(p.stat().st_size > 1000 for p in figures.values())
+    write_report(result, tmp_path / "paper.md", "r1det bench refinement --quick", figures)
+    text = (tmp_path / "paper.md").read_text()
+    assert "    r1det bench refinement --quick" in text and "](img/paper_examples.png)" in text
+    assert "**Goals missed**: after_A by 5.0." in text and "| after_A | 88.9 | >= 90.0 | 85.0 | miss |" in text
+    assert not list(tmp_path.glob("*.tmp")) and not list((tmp_path / "img").glob("*.tmp.png"))
+
+
+def test_the_example_frame_is_the_busiest_and_shows_only_the_groups_objects():
+    from r1det.bench.refinement_figures import example, pick_frame
+    from r1det.detection.pretrain.data import LabelledFrame
+
+    img = np.zeros((8, 8, 3), np.uint8)
+    frames = [LabelledFrame(img, np.zeros((k, 4), np.float32), ["a"] * k, "A", 0) for k in (1, 3, 3, 2)]
+    assert pick_frame(frames) == 1 and pick_frame([]) == -1
+    dets = [(np.ones((2, 4), np.float32), np.array([0.9, 0.8], np.float32), ["a", "other"])] * 4
+    ex = example(0, "A", frames, dets, dets, ["a"])
+    assert ex is not None and ex.before[2] == ["a"] and ex.after[1].tolist() == pytest.approx([0.9])
+    assert example(0, "A", [], [], [], ["a"]) is None
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,115 @@
+"""The report of ``r1det bench refinement``: its tables (ours beside the paper's), and ``--report``'s markdown
+page (``docs/paper.md``) with the command that made it, the machine, the tables and the figures."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from r1det.bench.refinement import GOALS, PAPER, VARIANT_TITLES
+
+__all__ = ["format_tables", "goal_rows", "write_report"]
+
+
+def format_tables(result: dict[str, Any]) -> str:
+    """Markdown: the goals, the three tables (our means per group beside the paper's) and the baselines."""
+    s, cfg = result["summary"], result["config"]
+    groups = cfg["groups"]
+    pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
+    lines = [f"Seeds {', '.join(map(str, cfg['seeds']))}; mean over them per group (paper's value in brackets).", "",
+             "**Table I: arrangement A (the exploration's frames)**", "",
+             "| group | before ref. mAP (%) | after ref. mAP (%) | manual annotations (images / boxes) |",
+             "|---|---|---|---|"]
+    w = s["weak"]
+    for k, g in enumerate(groups):
+        lines.append(f"| {g + 1} | {pct(s['before_A']['per_group'][k])} ({PAPER['before_A'][g]}) | "
+                     f"{pct(w['after_A']['per_group'][k])} ({PAPER['after_A'][g]}) | "
+                     f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f} "
+                     f"({PAPER['manual_images'][g]:g} / {PAPER['manual_boxes'][g]:g}) |")
+    lines += ["", "**Table II: the weak supervision**", "",
+              "| group | manual (images / boxes) | AL queries (images / boxes) | SSL images | tracker mAP (%) | "
+              "pseudo-label mAP (%) |", "|---|---|---|---|---|---|"]
+    for k, g in enumerate(groups):
+        manual = f"{w['manual_images']['per_group'][k]:.1f} / {w['manual_boxes']['per_group'][k]:.1f}"
+        lines.append(f"| {g + 1} | {manual} | "
+                     f"{w['al_images']['per_group'][k]:.1f} / {w['al_boxes']['per_group'][k]:.1f} | "
+                     f"{w['ssl_images']['per_group'][k]:.1f} | {pct(w['tracker_map']['per_group'][k])} "
+                     f"({PAPER['tracker_map'][g]}) | {pct(w['pseudo_map']['per_group'][k])} |")
+    lines += ["", "**Table III: arrangement B, other view poses (generalisation)**", "",
+              "| group | before ref. mAP (%) | after ref. mAP (%) |", "|---|---|---|"]
+    for k, g in enumerate(groups):
+        lines.append(f"| {g + 1} | {pct(s['before_B']['per_group'][k])} ({PAPER['before_B'][g]}) | "
+                     f"{pct(w['after_B']['per_group'][k])} ({PAPER['after_B'][g]}) |")
+    lines += ["", "**Baselines (same model before refinement, same frames)**", "",
+              "| refinement | mAP A (%) | mAP B (%) | images used | of them manual |", "|---|---|---|---|---|",
+              f"| {VARIANT_TITLES['none']} | {pct(s['before_A']['mean'])} | {pct(s['before_B']['mean'])} | 0 | 0 |"]
+    for v in cfg["variants"]:
+        r = s[v]
+        manual = f"{r['manual_images']['mean']:.1f}" if "manual_images" in r else "all"
+        lines.append(f"| {VARIANT_TITLES[v]} | {pct(r['after_A']['mean'])} ± {pct(r['after_A']['seed_std'])} | "
+                     f"{pct(r['after_B']['mean'])} ± {pct(r['after_B']['seed_std'])} | {r['images']['mean']:.1f} | "
+                     f"{manual} |")
+    fits = [v for sd in result.get("seeds", {}).values() for v in sd["supervised"]["fit_s"].values()]
+    lines += ["", "**Speed** (2 CPU cores; the service extracts features while frames arrive, so what is left after "
+              "the last frame is the fit)", "", "| step | median | max | goal |", "|---|---|---|---|"]
+    if fits:
+        lines.append(f"| a class's fit after its last hand-held frame (s) | {np.median(fits):.2f} | {max(fits):.2f} | "
+                     "<= 1 |")
+    lines.append(f"| the update after an exploration (s), for {w['images']['mean']:.0f} images on average | "
+                 f"{w['update_s']['mean']:.2f} (mean) | | <= 5 |")
+    lines.append(f"| extracting those images' features, done during the exploration by the service (s) | "
+                 f"{w['extract_s']['mean']:.2f} (mean) | | |")
+    lines += ["", "**Goals** (means over the groups and seeds)", "", "| measure | paper | goal | measured | |",
+              "|---|---|---|---|---|"]
+    lines += [f"| {r['measure']} | {r['paper']} | {r['goal']} | {r['measured']} | {'pass' if r['ok'] else 'miss'} |"
+              for r in goal_rows(result)]
+    return "\n".join(lines)
+
+
+def goal_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The issue's goals against the means measured: measure, paper, goal, measured (as shown), ok, and
+    ``short`` (how far a missed goal is, in the measure's units: percentage points or images)."""
+    s = result["summary"]
+    w = s["weak"]
+    measured = {"before_A": s["before_A"]["mean"], "after_A": w["after_A"]["mean"],
+                "manual_images": w["manual_images"]["mean"], "after_B": w["after_B"]["mean"],
+                "tracker_map": w["tracker_map"]["mean"]}
+    rows = []
+    for key, (op, goal) in GOALS.items():
+        m = measured[key]
+        ok = bool(m <= goal if op == "<=" else m >= goal)
+        scale = 1.0 if key == "manual_images" else 100.0
+        rows.append({"measure": key, "paper": f"{float(np.mean(PAPER[key])):.1f}",
+                     "goal": f"{op} {goal:g}" if scale == 1 else f"{op} {goal * scale:.1f}",
+                     "measured": f"{m:.2f}" if scale == 1 else f"{m * scale:.1f}",
+                     "ok": ok, "short": 0.0 if ok else abs(m - goal) * scale})
+    return rows
+
+
+def write_report(result: dict[str, Any], path: Path, command: str, figures: dict[str, Path]) -> None:
+    """The markdown report at ``path`` (atomically): how it was made, the tables, the figures (linked
+    relative to ``path``) and the goals missed, by how much."""
+    m = result["machine"]
+    rel = {k: os.path.relpath(v, path.parent) for k, v in figures.items()}
+    missed = [r for r in goal_rows(result) if not r["ok"]]
+    lines = ["# The paper's experiment in simulation (Tables I-III)", "",
+             "Made by", "", f"    {command}", "",
+             f"on a fresh clone: {m['cpu_count']} CPU cores, torch {m['torch']} ({m['torch_threads']} threads), "
+             f"Python {m['python']}, load average {m['load_average_before'][0]:.1f} before and "
+             f"{m['load_average_after'][0]:.1f} after; {result['total_s'] / 60:.0f} min in all. "
+             "Protocol: `r1det/bench/refinement.py`'s docstring; the table's shift: `docs/sim.md`.", "",
+             format_tables(result), ""]
+    if missed:
+        lines += ["**Goals missed**: " + "; ".join(f"{r['measure']} by {r['short']:.1f}" for r in missed) + ".", ""]
+    titles = {"groups": "mAP per group before and after refinement (ours: bars; the paper's: black marks)",
+              "manual": "mAP against the images a human annotated, one point per refinement",
+              "examples": "The busiest frame of each group's A exploration and B tour, before and after (cf. the "
+                          "paper's Fig. 4)"}
+    for key, target in rel.items():
+        lines += [f"![{titles.get(key, key)}]({target})", "", f"*{titles.get(key, key)}.*", ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, path)
