@@ -40,6 +40,8 @@ class ShiftBenchConfig:
         views: head-camera views per group and scene row.
         arrangement: "A" or "B".
         threads: torch CPU threads.
+        rows: the rows to run, by key (:func:`row_key`: "all", "none", "-poses" for without poses, "poses"
+            for poses only); empty: every row. "all" is always run (the others' change is from it).
     """
 
     seed: int = 0
@@ -47,12 +49,17 @@ class ShiftBenchConfig:
     views: int = 20
     arrangement: str = "A"
     threads: int = 2
+    rows: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.seed < 0 or self.train_frames < 1 or self.views < 1 or self.threads < 1:
             raise ValueError("expected seed >= 0 and train_frames, views, threads >= 1")
         if self.arrangement not in ("A", "B"):
             raise ValueError(f"arrangement must be A or B, got {self.arrangement!r}")
+        known = [row_key(label) for label, _ in scenes()]
+        unknown = [r for r in self.rows if r not in known]
+        if unknown:
+            raise ValueError(f"unknown row(s) {', '.join(unknown)}; known: {', '.join(known)}")
 
     @classmethod
     def quick(cls, **overrides: Any) -> ShiftBenchConfig:
@@ -73,6 +80,22 @@ def scenes() -> list[tuple[str, tuple[str, ...]]]:
 
 
 SCENES = [label for label, _ in scenes()]
+
+
+def row_key(label: str) -> str:
+    """The short name of a row for ``--rows``: "all", "none", "-<factor>" (without it), "<factor>" (it alone)."""
+    if label == SCENES[0]:
+        return "all"
+    if label.startswith("plain"):
+        return "none"
+    if label.startswith("without "):
+        return "-" + label.removeprefix("without ")
+    return label.removesuffix(" only")
+
+
+def chosen_scenes(keys: tuple[str, ...]) -> list[tuple[str, tuple[str, ...]]]:
+    """The rows of :func:`scenes` named by ``keys`` (every row when empty), "all factors" always first."""
+    return [(label, f) for label, f in scenes() if not keys or label == SCENES[0] or row_key(label) in keys]
 
 
 def _score_groups(detector, frames, groups: dict[int, list[str]]) -> dict[str, float]:
@@ -101,7 +124,7 @@ def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
     t_start = time.perf_counter()
     load_before = os.getloadavg()
     torch.set_num_threads(config.threads)
-    rows = scenes()
+    rows = chosen_scenes(config.rows)
     with Simulator(SimConfig(width=320, height=240, seed=config.seed)) as sim:
         test = sim.catalog.test
         names = [o.name for o in test]
@@ -185,6 +208,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=None, help="head views per group and row")
     p.add_argument("--arrangement", default="A", choices=("A", "B"), help="table arrangement (default A)")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--rows", default=None, help="comma-separated rows to run besides all factors: none (the plain "
+                   "table), -FACTOR (without it), FACTOR (it alone); default every row")
     p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
     p.add_argument("--json", type=Path, default=Path("bench_shift.json"), metavar="FILE",
                    help="write the results here (default bench_shift.json); the figure goes next to it")
@@ -198,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     overrides = {k: v for k, v in (("train_frames", a.train_frames), ("views", a.views)) if v is not None}
     try:
-        base = dict(seed=a.seed, arrangement=a.arrangement, threads=a.threads, **overrides)
+        rows = tuple(r.strip() for r in a.rows.split(",") if r.strip()) if a.rows else ()
+        base = dict(seed=a.seed, arrangement=a.arrangement, threads=a.threads, rows=rows, **overrides)
         config = ShiftBenchConfig.quick(**base) if a.quick else ShiftBenchConfig(**base)
         weights = Path(a.weights) if a.weights is not None else shipped_weights_path()
     except (ValueError, FileNotFoundError) as exc:

@@ -54,10 +54,10 @@ class CameraEffectsConfig:
     ae_target: float = 0.20
     ae_time_s: float = 0.6
     ae_gain: tuple[float, float] = (0.5, 2.5)
-    ae_drift: float = 0.12
-    ae_drift_max: float = 0.25
-    read_noise: float = 1.5
-    shot_noise: float = 0.22
+    ae_drift: float = 0.05
+    ae_drift_max: float = 0.12
+    read_noise: float = 1.2
+    shot_noise: float = 0.06
 
 
 def blur_kernel(du: float, dv: float) -> np.ndarray | None:

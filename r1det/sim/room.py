@@ -56,18 +56,19 @@ class RoomLook:
 
 
 def draw_room_look(rng: np.random.Generator) -> RoomLook:
-    """A random look: 2700-8500 K, the main light at 45-100 % from any side 30-75 degrees above the horizon
-    (it may come from behind the objects and leave their visible faces dark), a dimmer fill, one of the
-    table surfaces, a wall paint and a floor tint."""
-    az = rng.uniform(-np.pi, np.pi)
+    """A random look: 3500-6000 K (warm lamps to daylight, as a camera's white balance leaves them), the
+    main light at 70-100 % from 30-75 degrees above the horizon, from the camera's side of the objects (at
+    most 70 degrees from it: a side light leaves half of each object dark), a dimmer fill, one of the table
+    surfaces, a wall paint and a floor tint."""
+    az = rng.uniform(-np.radians(70.0), np.radians(70.0))  # 0: shining along +x, away from the robot
     el = np.radians(rng.uniform(30.0, 75.0))
     d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)])
     return RoomLook(
-        kelvin=float(rng.uniform(2700.0, 8500.0)), main_level=float(rng.uniform(0.45, 1.0)),
+        kelvin=float(rng.uniform(3500.0, 6000.0)), main_level=float(rng.uniform(0.7, 1.0)),
         main_dir=(float(d[0]), float(d[1]), float(d[2])),
         fill_level=float(rng.uniform(0.1, 0.5)),
         fill_pos=(float(rng.uniform(0.2, 1.2)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(1.8, 2.4))),
-        ambient=float(rng.uniform(0.06, 0.22)),
+        ambient=float(rng.uniform(0.15, 0.30)),
         table=TABLE_MATERIALS[int(rng.integers(len(TABLE_MATERIALS)))],
         wall=WALL_PAINTS[int(rng.integers(len(WALL_PAINTS)))],
         floor_tint=tuple(float(v) for v in rng.uniform(0.55, 1.0, 3)),  # type: ignore[arg-type]

@@ -61,7 +61,7 @@ _POSES: dict[str, tuple[str, ...]] = {
     "phone": ("face_up", "face_down"),
 }
 #: Probability that an object keeps the pose it is taught in (upright, or face up for flat objects).
-KEEP_TAUGHT_POSE = 0.5
+KEEP_TAUGHT_POSE = 0.75
 
 _RX90 = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # lying on its side: local +z -> world -y
 _RX180 = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # upside down / face down

@@ -35,3 +35,16 @@ def test_settings_are_checked():
         ShiftBenchConfig(arrangement="C")
     with pytest.raises(ValueError):
         ShiftBenchConfig(views=0)
+
+
+def test_rows_are_picked_by_short_name_with_all_factors_always_first():
+    from r1det.bench.shift import SCENES, chosen_scenes, row_key
+
+    keys = [row_key(label) for label in SCENES]
+    assert keys[0] == "all" and keys[-1] == "none" and "-poses" in keys and "poses" in keys
+    assert len(set(keys)) == len(keys)
+    assert [label for label, _ in chosen_scenes(("none", "-room"))] == [SCENES[0], "without room", SCENES[-1]]
+    assert [f for _, f in chosen_scenes(("camera",))][1] == ("camera",)
+    assert len(chosen_scenes(())) == len(SCENES)
+    with pytest.raises(ValueError, match="unknown row"):
+        ShiftBenchConfig(rows=("-weather",))

@@ -71,7 +71,7 @@ def test_viewpoint_puts_the_objects_farther_away_and_smaller(sim):
 
 def test_poses_rest_on_the_table_and_each_stable_pose_occurs(sim):
     seen: dict[str, set[str]] = {}
-    for seed in range(6):
+    for seed in range(12):
         for g, a in SCENES:
             info = sim.scene_table(g, a, seed=seed, shift=("poses", "clutter"))
             for name in info.objects + info.distractors:
