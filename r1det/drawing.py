@@ -32,6 +32,14 @@ def draw_labelled_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[f
     return out
 
 
+def draw_scored_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[float]], scores: Sequence[float],
+                      labels: Sequence[str]) -> np.ndarray:
+    """Copy of ``rgb`` uint8 [H, W, 3] with detections (xyxy pixels [N, 4], scores [N], labels [N]) drawn, each
+    captioned "label score" in its class colour (:func:`class_color`)."""
+    texts = [f"{lab} {float(s):.2f}" for lab, s in zip(labels, scores)]
+    return draw_labelled_boxes(rgb, boxes, texts, [class_color(lab) for lab in labels])
+
+
 def caption_bar(img: np.ndarray, text: str) -> np.ndarray:
     """``img`` with a 22-pixel dark bar holding ``text`` on top ([H + 22, W, 3])."""
     bar = np.full((22, img.shape[1], 3), 30, np.uint8)

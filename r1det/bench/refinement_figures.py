@@ -143,12 +143,10 @@ def plot_examples(examples: list[Example], path: Path) -> None:
     """A grid: one row per group, columns A before / A after / B before / B after, the detections drawn."""
     import cv2
 
-    from r1det.drawing import caption_bar, class_color, draw_labelled_boxes
+    from r1det.drawing import caption_bar, draw_scored_boxes
 
     def drawn(img: np.ndarray, dets: Dets, caption: str) -> np.ndarray:
-        boxes, scores, labels = dets
-        texts = [f"{lab} {float(s):.2f}" for lab, s in zip(labels, scores)]
-        return caption_bar(draw_labelled_boxes(img, boxes, texts, [class_color(lab) for lab in labels]), caption)
+        return caption_bar(draw_scored_boxes(img, *dets), caption)
 
     by_group: dict[int, dict[str, Example]] = {}
     for ex in examples:

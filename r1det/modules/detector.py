@@ -27,7 +27,7 @@ from r1det.config import library_config
 from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.service.commands import HELP
 from r1det.detection.service.config import DetectorServiceConfig
-from r1det.drawing import class_color, draw_labelled_boxes
+from r1det.drawing import draw_scored_boxes
 from r1det.module import Module, ModuleConfig
 from r1det.portspec import PortSpec
 
@@ -74,8 +74,7 @@ class DetectorModuleConfig(ModuleConfig, DetectorServiceConfig):
 
 def draw_detections(rgb: np.ndarray, dets) -> np.ndarray:
     """A copy of ``rgb`` (uint8 [H, W, 3]) with each detection's box, label and score drawn in its class colour."""
-    texts = [f"{lab} {s:.2f}" for lab, s in zip(dets.labels, dets.scores.tolist())]
-    return draw_labelled_boxes(rgb, dets.boxes.numpy(), texts, [class_color(lab) for lab in dets.labels])
+    return draw_scored_boxes(rgb, dets.boxes.numpy(), dets.scores.tolist(), dets.labels)
 
 
 class DetectorModule(Module):
