@@ -3,7 +3,8 @@
 The paper's before-refinement detector does poorly on the table (14-58 % mAP over its groups) because the
 table differs from the hand-held teaching in ways any real table does. Each such difference is a
 *factor* of its own, switched on by name (``SimConfig.table_shift``, or ``scene_table(shift=...)``) and
-drawn from the scene's seed, so arrangement A and B of a group differ in each of them:
+drawn from the scene's seed, so arrangement A and B of a group differ in each of them but the room (one
+room per table: the paper's two sequences of a group are on the same table):
 
 ========== ==================================================================================================
 viewpoint  the objects stand 0.55-0.9 m from the head camera, which looks down on them from above; in hand

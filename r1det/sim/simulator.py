@@ -290,7 +290,9 @@ class Simulator:
             mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(r))
             self.data.mocap_quat[mid] = q
         if "room" in factors:
-            self._room.apply(draw_room_look(self._rng(*key, 5)))
+            # one room per table: arrangements A and B of a group are on the same table in the same room (as
+            # the paper's two sequences per group), so the room's stream leaves the arrangement out
+            self._room.apply(draw_room_look(self._rng(*key[:3], 5)))
         else:
             self._room.restore()
         self._hide_boxes = frozenset(distractors)

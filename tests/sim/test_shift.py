@@ -131,9 +131,18 @@ def test_room_changes_the_light_and_the_plain_room_comes_back(sim):
         return sim.render(("head",)).cameras["head"].rgb.astype(int)
 
     plain = head(())
-    lit_a, lit_b = head(("room",)), head(("room",), "B")
-    assert np.abs(lit_a - plain).mean() > 8 and np.abs(lit_a - lit_b).mean() > 8
+    lit = head(("room",))
+    assert np.abs(lit - plain).mean() > 8
     assert np.array_equal(head(()), plain)  # restored exactly
+
+
+def test_a_groups_two_arrangements_share_their_room_and_groups_differ(sim):
+    def look(group, arrangement):
+        sim.scene_table(group, arrangement, shift=("room",))
+        return sim._room.look
+
+    assert look(0, "A") == look(0, "B")  # one table, one room: only the arrangement and the views change
+    assert len({look(g, "A") for g in range(5)}) == 5
 
 
 def test_handheld_scenes_ignore_the_shift(sim):
