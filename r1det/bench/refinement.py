@@ -100,9 +100,17 @@ class RefinementBenchConfig:
 
 
 def _map(dets, frames, names) -> float:
+    return _voc(dets, frames, names)[0]
+
+
+def _voc(dets, frames, names) -> tuple[float, dict[str, float]]:
+    """VOC07 mAP and AP per object of ``dets`` on ``frames`` over ``names`` (nan and {} for no frames)."""
     from r1det.bench.detector_eval import score
 
-    return float(score(dets, frames, names).map) if frames else float("nan")
+    if not frames:
+        return float("nan"), {}
+    r = score(dets, frames, names)
+    return float(r.map), {str(k): float(v) for k, v in r.ap_per_class.items()}
 
 
 def _label_map(labelled, frames_by_seq, names, annotators) -> float:
@@ -184,7 +192,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
             samples = exp.samples()
             if variant == "weak":
                 frames_a, dets_before = exp.frames, exp.dets
-                out.update(frames_A=len(frames_a), before_A=_map(dets_before, frames_a, names))
+                before_a, ap_before = _voc(dets_before, frames_a, names)
+                out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before)
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0
@@ -197,7 +206,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         assert frames_a is not None
         after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
         after_b = predict_online(detector, b.frames, f"group {g} {variant}: score B")
-        row: dict[str, Any] = {"after_A": _map(after_a, frames_a, names), "after_B": _map(after_b, b.frames, names),
+        map_a, ap_a = _voc(after_a, frames_a, names)
+        row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": _map(after_b, b.frames, names),
                                "images": len(samples), "extract_s": extract_s, "update_s": update_s}
         if variant == "weak" and examples is not None:
             examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),

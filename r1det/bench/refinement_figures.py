@@ -91,8 +91,9 @@ def plot_groups(result: dict[str, Any], path: Path) -> None:
         ax.set_title(f"arrangement {arr}" + (" (exploration frames)" if arr == "A" else " (other view poses)"))
         ax.set_ylim(0, 100)
     axes[0].set_ylabel("mAP (%)")
-    axes[0].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    # below the plots: inside, it hides a bar whatever corner it takes
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     _save(fig, path)
 
 
@@ -128,7 +129,9 @@ def plot_manual(result: dict[str, Any], path: Path) -> None:
     ax.scatter([PAPER_MEANS["manual_images"]], [PAPER_MEANS["after_B"]], marker="*", facecolors="none",
                edgecolors="k", s=90, zorder=3)
     ax.set_xscale("log")
-    ticks = sorted({0.5, 1, 3, 10, 30, 100, 300} | {round(max(p[1], 0.5), 1) for p in points})
+    data = {round(max(p[1], 0.5), 1) for p in points}
+    # the round ticks, but none that would print over a point's own (e.g. 3 beside 2.6)
+    ticks = sorted(data | {t for t in (1, 3, 10, 30, 100, 300) if all(abs(np.log(t / d)) > 0.4 for d in data)})
     ax.set_xticks(ticks, ["0" if t == 0.5 else f"{t:g}" for t in ticks])
     ax.set_xlabel("images annotated by the human, per group (mean)")
     ax.set_ylabel("mAP (%): arrangement A filled, B open")

@@ -88,6 +88,26 @@ def goal_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
+def object_table(result: dict[str, Any]) -> str:
+    """Markdown: AP (%) on arrangement A per object, before refinement and after each refinement, means over
+    the seeds (objects are the catalog's of each seed, so with several seeds a row is one seed's object)."""
+    variants = [v for v in result["config"]["variants"] if v != "paper_thresholds"]
+    rows: dict[tuple[int, str], list[list[float]]] = {}
+    for s in result["seeds"].values():
+        for g, grp in s["groups"].items():
+            for obj in grp["objects"]:
+                vals = [grp.get("ap_before_A", {}).get(obj, float("nan"))]
+                vals += [grp[v].get("ap_after_A", {}).get(obj, float("nan")) for v in variants]
+                rows.setdefault((int(g), obj), []).append(vals)
+    head = ["group", "object", "before"] + variants
+    lines = ["**AP per object on arrangement A (%)**", "", "| " + " | ".join(head) + " |",
+             "|" + "---|" * len(head)]
+    for (g, obj), vals in sorted(rows.items()):
+        mean = np.nanmean(np.array(vals, float), axis=0)
+        lines.append(f"| {g + 1} | {obj} | " + " | ".join(f"{100 * v:.1f}" for v in mean) + " |")
+    return "\n".join(lines)
+
+
 def write_report(result: dict[str, Any], path: Path, command: str, figures: dict[str, Path]) -> None:
     """The markdown report at ``path`` (atomically): how it was made, the tables, the figures (linked
     relative to ``path``) and the goals missed, by how much."""
@@ -96,13 +116,14 @@ def write_report(result: dict[str, Any], path: Path, command: str, figures: dict
     missed = [r for r in goal_rows(result) if not r["ok"]]
     lines = ["# The paper's experiment in simulation (Tables I-III)", "",
              "Made by", "", f"    {command}", "",
-             f"on a fresh clone: {m['cpu_count']} CPU cores, torch {m['torch']} ({m['torch_threads']} threads), "
+             f"on {m['cpu_count']} CPU cores, torch {m['torch']} ({m['torch_threads']} threads), "
              f"Python {m['python']}, load average {m['load_average_before'][0]:.1f} before and "
              f"{m['load_average_after'][0]:.1f} after; {result['total_s'] / 60:.0f} min in all. "
              "Protocol: `r1det/bench/refinement.py`'s docstring; the table's shift: `docs/sim.md`.", "",
              format_tables(result), ""]
     if missed:
         lines += ["**Goals missed**: " + "; ".join(f"{r['measure']} by {r['short']:.1f}" for r in missed) + ".", ""]
+    lines += [object_table(result), ""]
     titles = {"groups": "mAP per group before and after refinement (ours: bars; the paper's: black marks)",
               "manual": "mAP against the images a human annotated, one point per refinement",
               "examples": "The busiest frame of each group's A exploration and B tour, before and after (cf. the "

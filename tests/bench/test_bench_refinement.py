@@ -46,7 +46,10 @@ def _result(groups=(0, 1)):
                                      "manual_images": 3.0, "manual_boxes": 9.0, "al_images": 40.0,
                                      "al_boxes": 120.0, "ssl_images": 60.0, "tracker_map": 0.95,
                                      "pseudo_map": 0.9}.items()}
-    return {"config": {"groups": list(groups), "seeds": [0], "variants": ["weak"]},
+    seed = {"supervised": {"fit_s": {"mug_0": 0.5}},
+            "groups": {str(g): {"objects": [f"mug_{g}"], "ap_before_A": {f"mug_{g}": 0.25},
+                                "weak": {"ap_after_A": {f"mug_{g}": 0.75}}} for g in groups}}
+    return {"config": {"groups": list(groups), "seeds": [0], "variants": ["weak"]}, "seeds": {"0": seed},
             "summary": {"before_A": {"mean": 0.6, "seed_std": 0.0, "per_group": per},
                         "before_B": {"mean": 0.5, "seed_std": 0.0, "per_group": per}, "weak": weak}}
 
@@ -89,6 +92,7 @@ def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_muc
     text = (tmp_path / "paper.md").read_text()
     assert "    r1det bench refinement --quick" in text and "](img/paper_examples.png)" in text
     assert "**Goals missed**: after_A by 5.0." in text and "| after_A | 88.9 | >= 90.0 | 85.0 | miss |" in text
+    assert "| group | object | before | weak |" in text and "| 2 | mug_1 | 25.0 | 75.0 |" in text
     assert not list(tmp_path.glob("*.tmp")) and not list((tmp_path / "img").glob("*.tmp.png"))
 
 
