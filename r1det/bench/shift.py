@@ -10,8 +10,8 @@ A group is scored on its own objects (VOC07 mAP at IoU 0.5): a detection of one 
 positive wherever that object is not, a distractor included, and detections of the other groups'
 objects are left out, as the paper scores a group's sequence.
 
-Prints a table (rows: scenes, columns: groups and their mean) and writes JSON and a PNG figure (mean mAP
-per row). ``r1det sim shift`` draws one view per factor.
+Prints a table (rows: scenes, columns: groups, their mean, and the RPN's proposal recall at IoU 0.5: the
+most any classifier on those proposals can find) and writes JSON and a PNG figure (mean mAP per row). ``r1det sim shift`` draws one view per factor.
 """
 from __future__ import annotations
 
@@ -110,6 +110,23 @@ def _score_groups(detector, frames, groups: dict[int, list[str]]) -> dict[str, f
     return out
 
 
+def proposal_recall(extractor, frames, iou: float = 0.5) -> float:
+    """Share of the frames' ground-truth boxes that some test-mode proposal of ``extractor`` covers at IoU >=
+    ``iou``: what any classifier on these proposals can find at most (nan for no box)."""
+    import torch
+    from torchvision.ops import box_iou
+
+    hit = total = 0
+    for f in frames:
+        if len(f.labels) == 0:
+            continue
+        (props, _), = extractor.extract([f.image], "test")
+        total += len(f.labels)
+        if len(props):
+            hit += int((box_iou(torch.as_tensor(f.boxes).float(), props.float()).max(1).values >= iou).sum())
+    return hit / total if total else float("nan")
+
+
 def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
     """Run the benchmark; returns the JSON dictionary."""
     import torch
@@ -146,7 +163,8 @@ def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
     detector, timing, _ = learn_classes(cache, BenchFrames(names, tuple(groups), train, [], [], render_s),
                                         online_cfg, eval_incremental=False)
     result_rows = {label: {"factors": list(shift), "views": len(views[label]),
-                           "map": _score_groups(detector, views[label], groups)} for label, shift in rows}
+                           "map": _score_groups(detector, views[label], groups),
+                           "proposal_recall": proposal_recall(cache, views[label])} for label, shift in rows}
     return {
         "benchmark": "shift",
         "config": {**dataclasses.asdict(config), "weights": str(weights), "objects": names,
@@ -162,14 +180,15 @@ def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
 def format_table(result: dict[str, Any]) -> str:
     """Markdown table: one row per scene, mAP per group and the mean, and the mean's change from all factors."""
     groups = list(result["config"]["groups"])
-    head = "| scene | " + " | ".join(f"group {g}" for g in groups) + " | mean | change |"
-    lines = [head, "|" + "---|" * (len(groups) + 3)]
+    head = "| scene | " + " | ".join(f"group {g}" for g in groups) + " | mean | change | proposal recall |"
+    lines = [head, "|" + "---|" * (len(groups) + 4)]
     base = result["rows"][SCENES[0]]["map"]["mean"]
     for label, row in result["rows"].items():
         m = row["map"]
         change = "" if label == SCENES[0] else f"{m['mean'] - base:+.3f}"
         cells = " | ".join(f"{m[g]:.3f}" for g in groups)
-        lines.append(f"| {label} | {cells} | **{m['mean']:.3f}** | {change} |")
+        recall = row.get("proposal_recall", float("nan"))
+        lines.append(f"| {label} | {cells} | **{m['mean']:.3f}** | {change} | {recall:.3f} |")
     return "\n".join(lines)
 
 

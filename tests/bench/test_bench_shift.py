@@ -19,14 +19,39 @@ def test_rows_turn_each_factor_off_once():
 
 def test_table_gives_each_row_its_groups_mean_and_change():
     groups = {"0": ["a_0"], "1": ["b_0"]}
-    rows = {label: {"factors": list(f), "views": 8, "map": {"0": 0.2 + 0.1 * k, "1": 0.4, "mean": 0.3 + 0.05 * k}}
-            for k, (label, f) in enumerate(scenes())}
+    rows = {label: {"factors": list(f), "views": 8, "map": {"0": 0.2 + 0.1 * k, "1": 0.4, "mean": 0.3 + 0.05 * k},
+                    "proposal_recall": 0.9} for k, (label, f) in enumerate(scenes())}
     text = format_table({"config": {"groups": groups}, "rows": rows})
     lines = text.splitlines()
-    assert lines[0] == "| scene | group 0 | group 1 | mean | change |"
-    assert lines[2] == "| all factors | 0.200 | 0.400 | **0.300** |  |"
-    assert lines[3] == "| without viewpoint | 0.300 | 0.400 | **0.350** | +0.050 |"
+    assert lines[0] == "| scene | group 0 | group 1 | mean | change | proposal recall |"
+    assert lines[2] == "| all factors | 0.200 | 0.400 | **0.300** |  | 0.900 |"
+    assert lines[3] == "| without viewpoint | 0.300 | 0.400 | **0.350** | +0.050 | 0.900 |"
     assert len(lines) == 2 + len(rows)
+
+
+def test_proposal_recall_counts_the_boxes_some_proposal_covers_at_iou_one_half():
+    import numpy as np
+    import torch
+
+    from r1det.bench.shift import proposal_recall
+    from r1det.detection.pretrain.data import LabelledFrame
+
+    class Proposals:  # the extractor's contract: per image (proposals [R, 4], features [R, D])
+        def __init__(self, props):
+            self.props = props
+
+        def extract(self, images, mode):
+            assert mode == "test"
+            return [(self.props[id(im)], torch.zeros(len(self.props[id(im)]), 4)) for im in images]
+
+    a, b, empty = (np.zeros((24, 32, 3), np.uint8) for _ in range(3))
+    frames = [LabelledFrame(a, np.array([[0, 0, 10, 10], [20, 0, 30, 10]], np.float32), ["x", "y"], "A", 0),
+              LabelledFrame(b, np.array([[0, 0, 10, 10]], np.float32), ["x"], "A", 0),
+              LabelledFrame(empty, np.zeros((0, 4), np.float32), [], "A", 0)]
+    props = {id(a): torch.tensor([[0.0, 0.0, 10.0, 12.0], [20.0, 0.0, 24.0, 10.0]]),  # IoU 0.83 and 0.4
+             id(b): torch.zeros((0, 4)), id(empty): torch.zeros((0, 4))}
+    assert proposal_recall(Proposals(props), frames) == pytest.approx(1 / 3)
+    assert np.isnan(proposal_recall(Proposals(props), frames[2:]))
 
 
 def test_settings_are_checked():
