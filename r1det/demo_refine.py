@@ -32,7 +32,8 @@ def rpc_stats(client) -> dict[str, Any]:
     return reply.json() if reply.ok else {}
 
 
-def _wait(predicate, timeout: float, period: float = 0.5) -> bool:
+def wait_until(predicate, timeout: float, period: float = 0.5) -> bool:
+    """Poll ``predicate()`` every ``period`` seconds until it is true (True) or ``timeout`` seconds pass (False)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
@@ -87,7 +88,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
                     print(f"  Robot:   {text}" + (f"  ({helper})" if text.startswith("I am not sure") else ""))
             return rpc_status(clients["manager"]).get("state") == "inference"
 
-        if not _wait(refining, timeout):
+        if not wait_until(refining, timeout):
             print(f"  (the refinement did not end within {timeout:g} s)")
             return None
         if asks > 3:
@@ -102,7 +103,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
         clients["gaze"].call("stop")
         after.start()
         clients["explorer"].call("start")
-        _wait(lambda: rpc_status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
+        wait_until(lambda: rpc_status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
         scored_after = after.stop(classes)
         _report(stats, last, scored_before, scored_after)
         if figure is not None:

@@ -37,20 +37,11 @@ def with_seed(manifest: Manifest, seed: int) -> Manifest:
     return dataclasses.replace(manifest, modules=modules)
 
 
-def _wait(predicate, timeout: float, period: float = 0.3) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(period)
-    return False
-
-
 def run_live(seeds: tuple[int, ...], groups: tuple[int, ...], learn_timeout: float = 120.0,
              manifest: str = "demo") -> dict[str, Any]:
     """Table I over the bus; returns {seed: {"learned": n, "groups": {g: {"before_A", "after_A", ...}}}}."""
     from r1det.bus.config import load_bus_config
-    from r1det.demo_refine import refinement_story, rpc_status
+    from r1det.demo_refine import refinement_story, rpc_status, wait_until
 
     out: dict[str, Any] = {}
     for seed in seeds:
@@ -69,7 +60,7 @@ def run_live(seeds: tuple[int, ...], groups: tuple[int, ...], learn_timeout: flo
                 sim.call(f"scene handheld {obj} mixed {k}")
                 time.sleep(0.5)  # the gaze finds the blob
                 if manager.call(f"have a look at this {obj.replace('_', ' ')}").startswith("ok"):
-                    _wait(lambda m=manager: rpc_status(m).get("state") == "inference", learn_timeout)
+                    wait_until(lambda m=manager: rpc_status(m).get("state") == "inference", learn_timeout)
                     learned += obj in rpc_status(detector).get("classes", [])
                 print(f"  seed {seed}: taught {obj} ({learned}/{k + 1} learned)", file=sys.stderr)
             for what in ("model", "dataset"):
@@ -82,7 +73,7 @@ def run_live(seeds: tuple[int, ...], groups: tuple[int, ...], learn_timeout: flo
                     reply = detector.call(f"load {what} {BEFORE}")
                     if not reply.startswith("ok"):
                         raise RuntimeError(f"load {what}: {reply}")
-                    _wait(lambda d=detector: rpc_status(d).get("state") == "inference", 300.0)
+                    wait_until(lambda d=detector: rpc_status(d).get("state") == "inference", 300.0)
                 names = [o for o, grp in test if grp == g]
                 scores = refinement_story(node, g, "A", timeout=learn_timeout * 3, classes=names)
                 if scores is None:
