@@ -67,43 +67,45 @@ def test_explore_the_table_refines_the_model_with_self_labels_tracker_and_teache
     time.sleep(1.0)  # frames of the person's scene still on their way through the detector
     before = LiveScore(node, "/t/before", detections="/detection/refine/predictions:o")
     after = LiveScore(node, "/t/after", detections="/detection/dets:o")
-    before.start()
-    spoken(speak)
-    assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
-    said: list[str] = []
-    wait_until(lambda: (said.extend(spoken(speak)), status(manager)["state"] == "inference")[1], EXPLORE_BUDGET, 0.5,
-               what="the exploration and the update to end")
-    said += spoken(speak)
-    scored_before = before.stop()  # every object on the table: the two not taught score 0
+    try:  # the scorers' threads stop even when an assertion fails
+        before.start()
+        spoken(speak)
+        assert manager.call("explore the table") == "ok Ok, I am going to explore the table"
+        said: list[str] = []
+        wait_until(lambda: (said.extend(spoken(speak)), status(manager)["state"] == "inference")[1],
+                   EXPLORE_BUDGET, 0.5, what="the exploration and the update to end")
+        said += spoken(speak)
+        scored_before = before.stop()  # every object on the table: the two not taught score 0
 
-    sel = clients["WSModule"].ask("stats")
-    trk = clients["AnnotationsPropagator"].ask("stats")
-    tea = clients["teacher"].ask("stats")
-    det = status(detector)
-    # on failure, the whole loop's counts in full (a string message is not shortened by pytest)
-    loop = json.dumps({"selector": sel, "tracker": trk, "teacher": tea, "explorer": status(clients["exploration"]),
-                       "detector": det}, indent=1, default=str)
-    assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, loop
-    assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, loop
-    assert tea["images_annotated"] == trk["sent_to_human"], (tea, trk)  # it answered exactly what reached a human
-    controls = [m.values[0] for m in iter(lambda: control.read(timeout=0), None)]
-    assert "pause" in controls and "resume" in controls and controls.index("pause") < controls.index("resume")
-    assert "I am not sure about what I see, can you help me?" in said
-    last = det["last_refinement"]
-    assert last["human"] == tea["images_annotated"], (last, tea)
-    assert last["by"].get("self", 0) > 0 and last["by"].get("tracker", 0) > 0, last
-    assert f"I updated my model with {last['images']} new images ({last['human']} from you)" in said, said
-    assert det["state"] == "inference" and det["last_error"] == ""
-    assert set(objects) <= set(det["classes"])  # the teacher's other objects became new classes
+        sel = clients["WSModule"].ask("stats")
+        trk = clients["AnnotationsPropagator"].ask("stats")
+        tea = clients["teacher"].ask("stats")
+        det = status(detector)
+        # on failure, the whole loop's counts in full (a string message is not shortened by pytest)
+        loop = json.dumps({"selector": sel, "tracker": trk, "teacher": tea, "explorer": status(clients["exploration"]),
+                           "detector": det}, indent=1, default=str)
+        assert sel["self_labelled"] > 0 and sel["asked"]["total"] > 0, loop
+        assert trk["answered_by_tracker"] > 0 and trk["sent_to_human"] > 0, loop
+        assert tea["images_annotated"] == trk["sent_to_human"], (tea, trk)  # it answered exactly what reached a human
+        controls = [m.values[0] for m in iter(lambda: control.read(timeout=0), None)]
+        assert "pause" in controls and "resume" in controls and controls.index("pause") < controls.index("resume")
+        assert "I am not sure about what I see, can you help me?" in said
+        last = det["last_refinement"]
+        assert last["human"] == tea["images_annotated"], (last, tea)
+        assert last["by"].get("self", 0) > 0 and last["by"].get("tracker", 0) > 0, last
+        assert f"I updated my model with {last['images']} new images ({last['human']} from you)" in said, said
+        assert det["state"] == "inference" and det["last_error"] == ""
+        assert set(objects) <= set(det["classes"])  # the teacher's other objects became new classes
 
-    # the same views again, in inference: the updated model scores higher on the table's objects
-    clients["gaze"].call("stop")
-    after.start()
-    assert clients["exploration"].call("start").startswith("ok")
-    wait_until(lambda: status(clients["exploration"])["state"] == "finished", SECOND_PASS_BUDGET, 0.5,
-               what="the second pass")
-    scored_after = after.stop()
-    assert scored_before.frames >= 20 and scored_after.frames >= 20, (scored_before, scored_after)
-    assert scored_after.map > scored_before.map, (scored_before, scored_after)
-    before.close()
-    after.close()
+        # the same views again, in inference: the updated model scores higher on the table's objects
+        clients["gaze"].call("stop")
+        after.start()
+        assert clients["exploration"].call("start").startswith("ok")
+        wait_until(lambda: status(clients["exploration"])["state"] == "finished", SECOND_PASS_BUDGET, 0.5,
+                   what="the second pass")
+        scored_after = after.stop()
+        assert scored_before.frames >= 20 and scored_after.frames >= 20, (scored_before, scored_after)
+        assert scored_after.map > scored_before.map, (scored_before, scored_after)
+    finally:
+        before.close()
+        after.close()
