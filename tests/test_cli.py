@@ -14,7 +14,8 @@ import sys
 
 import pytest
 
-from r1det.cli import DELEGATED, build_parser
+from r1det.cli import build_parser
+from r1det.cli_commands import DELEGATED
 from r1det.modules import MODULES
 from tests.helpers import free_port
 

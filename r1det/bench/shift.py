@@ -11,7 +11,8 @@ positive wherever that object is not, a distractor included, and detections of t
 objects are left out, as the paper scores a group's sequence.
 
 Prints a table (rows: scenes, columns: groups, their mean, and the RPN's proposal recall at IoU 0.5: the
-most any classifier on those proposals can find) and writes JSON and a PNG figure (mean mAP per row). ``r1det sim shift`` draws one view per factor.
+most any classifier on those proposals can find) and writes JSON and a PNG figure (mean mAP per row).
+``r1det sim shift`` draws one view per factor.
 """
 from __future__ import annotations
 

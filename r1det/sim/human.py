@@ -6,6 +6,7 @@ Person frame: on the floor, facing -x (towards the robot at the origin); metres.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -61,6 +62,22 @@ class ArmPose:
     hand: np.ndarray
 
 
+def paint_human(model: mujoco.MjModel, geoms: Iterable[int], rng: np.random.Generator) -> None:
+    """Random clothes, skin and hair colours for the person's ``geoms`` (geom ids of ``model``)."""
+    skins = [(0.96, 0.80, 0.69), (0.87, 0.67, 0.52), (0.64, 0.45, 0.33), (0.42, 0.29, 0.2)]
+    shirt = rng.uniform(0.1, 0.9, 3)
+    trousers = rng.uniform(0.05, 0.4, 3)
+    skin = skins[int(rng.integers(0, len(skins)))]
+    hair = rng.uniform(0.05, 0.5) * np.array([1.0, 0.8, 0.6])
+    colours = {"human_torso": shirt, "human_arm_l": shirt, "human_upper_arm": shirt,
+               "human_hips": trousers, "human_leg_r": trousers, "human_leg_l": trousers,
+               "human_shoe_r": (0.1, 0.1, 0.1), "human_shoe_l": (0.1, 0.1, 0.1),
+               "human_hair": hair}
+    for gid in geoms:
+        model.geom_rgba[gid, :3] = colours.get(model.geom(gid).name, skin)
+        model.geom_rgba[gid, 3] = 1.0
+
+
 def _link(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose of a capsule body whose local z axis runs from ``a`` to ``b`` (midpoint, quaternion)."""
     q = np.zeros(4)
@@ -85,3 +102,20 @@ def arm_ik(shoulder: np.ndarray, hand: np.ndarray) -> ArmPose:
     pole /= max(np.linalg.norm(pole), 1e-9)
     elbow = shoulder + u * a + pole * h
     return ArmPose(upper=_link(shoulder, elbow), fore=_link(elbow, hand), hand=hand)
+
+
+def pose_person(data: mujoco.MjData, mocap: Mapping[str, int], base: np.ndarray, object_pos: np.ndarray,
+                object_quat: np.ndarray, half_extents: Sequence[float]) -> None:
+    """Place the person's mocap bodies (``mocap``: body name -> mocap index) standing at ``base`` [3] (metres),
+    the right hand holding the object at ``object_pos`` [3] / ``object_quat`` [4] of box ``half_extents``
+    from behind and below, staying farther from the robot than the object."""
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, object_quat)
+    half = np.abs(r.reshape(3, 3)) @ np.asarray(half_extents)
+    hand = object_pos + np.array([0.5 * half[0] + HAND_RADIUS_M + 0.004, 0.0, -0.35 * half[2]])
+    data.mocap_pos[mocap["human_body"]] = base
+    data.mocap_quat[mocap["human_body"]] = (1, 0, 0, 0)
+    arm = arm_ik(base + SHOULDER, hand)
+    data.mocap_pos[mocap["human_upper_arm"]], data.mocap_quat[mocap["human_upper_arm"]] = arm.upper
+    data.mocap_pos[mocap["human_forearm"]], data.mocap_quat[mocap["human_forearm"]] = arm.fore
+    data.mocap_pos[mocap["human_hand"]] = arm.hand

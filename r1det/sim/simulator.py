@@ -15,14 +15,14 @@ from .catalog import Catalog
 from .config import SimConfig
 from .frame import CameraFrame, SimFrame
 from .gt import boxes_from_labels
-from .human import HAND_RADIUS_M, SHOULDER, arm_ik
-from .layout import table_layout
+from .human import paint_human, pose_person
 from .motion import MOTIONS, HandheldMotion
-from .objects import FLAT_CATEGORIES, HIDDEN_GROUP, ObjectGeometry
+from .objects import FLAT_CATEGORIES, HIDDEN_GROUP
 from .render import CameraRenderer
 from .room import RoomLooks, draw_room_look
-from .shift import area_for, check_factors, neck_pitch_for, pick_distractors, rotated_half_extents, table_pose
-from .world import HANDHELD_GROUP, TABLE_GROUP, TABLE_TOP_Z, build_world
+from .shift import check_factors, neck_pitch_for, pick_distractors
+from .table_placement import mat2quat, place_on_table
+from .world import HANDHELD_GROUP, TABLE_GROUP, build_world
 
 #: Geom group of the catalog objects shown in the current scene.
 SHOWN_GROUP = 3
@@ -32,17 +32,6 @@ _PARK = np.array([0.0, 0.0, -20.0])
 _HEAD_CAM_OFFSET = np.array([0.1, 0.0, 0.1])  # head camera relative to the neck pivot at zero pose
 _NECK_PIVOT_Z = 1.02
 _R_FLAT_SHOW = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # face (+z) -> robot, +y up
-_R_FLAT_TABLE = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # lying, +y away from robot
-
-
-def _mat2quat(r: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(r, float).ravel())
-    return q
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 @dataclass
@@ -216,10 +205,10 @@ class Simulator:
         base = _R_FLAT_SHOW if inst.category in FLAT_CATEGORIES else np.eye(3)
         yaw = rng.uniform(-0.35, 0.35)
         rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-        self._motion = HandheldMotion(motion, center, _mat2quat(rz @ base), rng)
+        self._motion = HandheldMotion(motion, center, mat2quat(rz @ base), rng)
         self._held = name
         self._human_base = np.array([human_x, center[1] - 0.12, 0.0])
-        self._paint_human(rng)
+        paint_human(self.model, self._world.human_geoms, rng)
         cam = np.array([0.0, 0.0, _NECK_PIVOT_Z]) + _HEAD_CAM_OFFSET
         d = center - cam
         home = {"neck_pitch": float(np.arctan2(-d[2], np.hypot(d[0], d[1]))),
@@ -265,30 +254,11 @@ class Simulator:
         w = self._world
         for body in w.human_mocap.values():
             self.data.mocap_pos[body] = _PARK
-        pose_rng = self._rng(*key, 4)
-        poses: dict[str, str] = {}
-        rots: list[np.ndarray] = []
-        for n in on_table:
-            inst = self.catalog.get(n)
-            base = _R_FLAT_TABLE if inst.category in FLAT_CATEGORIES else np.eye(3)
-            pose, tilt = (table_pose(inst.category, pose_rng) if "poses" in factors
-                          else ("face_up" if inst.category in FLAT_CATEGORIES else "upright", np.eye(3)))
-            poses[n] = pose
-            rots.append(base @ tilt)
-        half = [rotated_half_extents(r, w.geometry[n].half_extents) for n, r in zip(on_table, rots)]
-        # resting height: the box's half height on the plain table (as earlier releases); with the poses
-        # factor the lowest corner of the object's geoms, since a lying mug rests on its body, not on its box
-        rest = [float(-(w.object_corners[n] @ r.T)[:, 2].min()) if "poses" in factors else float(h[2])
-                for n, r, h in zip(on_table, rots, half)]
-        layout = table_layout([ObjectGeometry((float(h[0]), float(h[1]), float(h[2]))) for h in half], rng,
-                              area=area_for(factors), cluster="clutter" in factors,
-                              yaw_range=np.pi if "poses" in factors else 0.8)
-        for n, r, z, (x, y, yaw) in zip(on_table, rots, rest, layout):
-            mid = w.object_body[n]
-            self.data.mocap_pos[mid] = (x, y, TABLE_TOP_Z + z + 0.0005)
-            q = np.zeros(4)
-            mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(r))
-            self.data.mocap_quat[mid] = q
+        placed = place_on_table(w, self.catalog, on_table, factors, rng, self._rng(*key, 4))
+        for n, p in placed.items():
+            self.data.mocap_pos[w.object_body[n]] = p.position
+            self.data.mocap_quat[w.object_body[n]] = p.quat
+        poses = {n: p.pose for n, p in placed.items()}
         if "room" in factors:
             # one room per table: arrangements A and B of a group are on the same table in the same room (as
             # the paper's two sequences per group), so the room's stream leaves the arrangement out
@@ -308,22 +278,6 @@ class Simulator:
         self._start(home)
         return self.scene
 
-    def _paint_human(self, rng: np.random.Generator) -> None:
-        """Random clothes, skin and hair colours for the person."""
-        skins = [(0.96, 0.80, 0.69), (0.87, 0.67, 0.52), (0.64, 0.45, 0.33), (0.42, 0.29, 0.2)]
-        shirt = rng.uniform(0.1, 0.9, 3)
-        trousers = rng.uniform(0.05, 0.4, 3)
-        skin = skins[int(rng.integers(0, len(skins)))]
-        hair = rng.uniform(0.05, 0.5) * np.array([1.0, 0.8, 0.6])
-        colours = {"human_torso": shirt, "human_arm_l": shirt, "human_upper_arm": shirt,
-                   "human_hips": trousers, "human_leg_r": trousers, "human_leg_l": trousers,
-                   "human_shoe_r": (0.1, 0.1, 0.1), "human_shoe_l": (0.1, 0.1, 0.1),
-                   "human_hair": hair}
-        for gid in self._world.human_geoms:
-            name = self.model.geom(gid).name
-            self.model.geom_rgba[gid, :3] = colours.get(name, skin)
-            self.model.geom_rgba[gid, 3] = 1.0
-
     def _start(self, home: Mapping[str, float]) -> None:
         self._t_scene = 0.0
         self._snap_joints(home)
@@ -338,20 +292,9 @@ class Simulator:
         pos, quat = self._motion.pose(self._t_scene)
         mid = w.object_body[self._held]
         d.mocap_pos[mid], d.mocap_quat[mid] = pos, quat
-        # the hand holds the object from behind and below, staying farther from the robot than it
-        r = np.zeros(9)
-        mujoco.mju_quat2Mat(r, quat)
-        half = np.abs(r.reshape(3, 3)) @ np.asarray(w.geometry[self._held].half_extents)
-        hand = pos + np.array([0.5 * half[0] + HAND_RADIUS_M + 0.004, 0.0, -0.35 * half[2]])
         dx = pos[0] - self._motion.center[0]
         base = self._human_base + np.array([0.6 * dx, 0.0, 0.0])  # the person leans with the object
-        tm = w.human_mocap
-        d.mocap_pos[tm["human_body"]] = base
-        d.mocap_quat[tm["human_body"]] = (1, 0, 0, 0)
-        arm = arm_ik(base + SHOULDER, hand)
-        d.mocap_pos[tm["human_upper_arm"]], d.mocap_quat[tm["human_upper_arm"]] = arm.upper
-        d.mocap_pos[tm["human_forearm"]], d.mocap_quat[tm["human_forearm"]] = arm.fore
-        d.mocap_pos[tm["human_hand"]] = arm.hand
+        pose_person(d, w.human_mocap, base, pos, quat, w.geometry[self._held].half_extents)
 
     # ------------------------------------------------------------------ time
     def step(self) -> None:
