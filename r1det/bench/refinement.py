@@ -174,7 +174,9 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     tour = perturbed(traj, np.random.default_rng([seed, g, 31]), cfg.view_jitter_deg)
     snap.restore()
     b = explore(sim, detector, tour, g, "B", record_only=True, score_every=cfg.score_every, desc=f"group {g} tour B")
-    out: dict[str, Any] = {"objects": names, "frames_B": len(b.frames), "before_B": _map(b.dets, b.frames, names)}
+    before_b, ap_before_b = _voc(b.dets, b.frames, names)
+    out: dict[str, Any] = {"objects": names, "frames_B": len(b.frames), "before_B": before_b,
+                           "ap_before_B": ap_before_b}
     wirings = {"weak": (Wiring(), None), "paper_thresholds": (Wiring(), SelectorConfig(0.3, 0.4, 0.1)),
                "al_only": (Wiring(self_labels=False, asks="human"), None),
                "ssl_only": (Wiring(self_labels=True, asks="none"), None)}
@@ -207,7 +209,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
         after_b = predict_online(detector, b.frames, f"group {g} {variant}: score B")
         map_a, ap_a = _voc(after_a, frames_a, names)
-        row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": _map(after_b, b.frames, names),
+        map_b, ap_b = _voc(after_b, b.frames, names)
+        row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": map_b, "ap_after_B": ap_b,
                                "images": len(samples), "extract_s": extract_s, "update_s": update_s}
         if variant == "weak" and examples is not None:
             examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),

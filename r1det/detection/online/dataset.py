@@ -133,8 +133,8 @@ class DetectionDataset:
     # -- training samples -----------------------------------------------------------------------------
     def positives(self, label: str) -> torch.Tensor:
         """GT features of the class, Tensor[P, D] float32 (P may be 0)."""
-        parts = [f.gt_features[f.gt_of(label)] for f in self.frames]
-        parts = [p for p in parts if p.shape[0]]
+        # the membership test first: most frames lack the class, and gt_of builds a tensor
+        parts = [f.gt_features[f.gt_of(label)] for f in self.frames if label in f.gt_labels]
         return torch.cat(parts).float() if parts else torch.zeros(0, self.feature_dim)
 
     def sample_negatives(self, label: str, n: int, iou_threshold: float, generator: torch.Generator) -> torch.Tensor:
@@ -149,15 +149,14 @@ class DetectionDataset:
         valid: list[torch.Tensor | None] = []
         counts = []
         for f in self.frames:
-            gt = f.gt_of(label)
-            if gt.numel() == 0 and f.source == PARTIAL_SOURCE:
+            if label not in f.gt_labels and f.source == PARTIAL_SOURCE:
                 valid.append(torch.zeros(0, dtype=torch.long))
                 counts.append(0)
-            elif gt.numel() == 0:
+            elif label not in f.gt_labels:
                 valid.append(None)
                 counts.append(f.proposals.shape[0])
             else:
-                idx = torch.nonzero(negative_mask(f.proposals, f.gt_boxes[gt], iou_threshold)).flatten()
+                idx = torch.nonzero(negative_mask(f.proposals, f.gt_boxes[f.gt_of(label)], iou_threshold)).flatten()
                 valid.append(idx)
                 counts.append(int(idx.numel()))
         total = sum(counts)
@@ -183,9 +182,9 @@ class DetectionDataset:
         """
         feats, props, targets = [], [], []
         for f in self.frames:
-            gt = f.gt_of(label)
-            if gt.numel() == 0:
+            if label not in f.gt_labels:
                 continue
+            gt = f.gt_of(label)
             boxes = f.gt_boxes[gt]
             idx, matched = match_regression_samples(f.proposals, boxes, iou_threshold)
             feats += [f.features[idx].float(), f.gt_features[gt].float()]

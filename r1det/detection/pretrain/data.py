@@ -25,9 +25,11 @@ from r1det.detection.offline.backbone import EfficientNetLite0Backbone, images_t
 from r1det.detection.offline.stage import padded_size
 from r1det.detection.serialization import atomic_write_bytes
 
-#: Table shift of the pre-training table scenes: none, so the shipped weights stay what ``r1det pretrain``
-#: made before the shift existed, and the off-line stage never sees the shifted table the test groups stand on.
-PRETRAIN_TABLE_SHIFT: tuple[str, ...] = ()
+#: Default table shift of the shifted share of the pre-training table scenes (``SimSceneConfig``): every
+#: factor of :mod:`r1det.sim.shift` but clutter, whose distractors carry no box and would be taught to the RPN as
+#: background. The rooms are drawn per scene from the same distribution as the test tables' rooms, never the test
+#: tables' own (a room is keyed by the objects on the table, and pre-training tables hold pre-training objects).
+PRETRAIN_TABLE_SHIFT: tuple[str, ...] = ("viewpoint", "poses", "room", "camera")
 MIN_BOX_SIDE = 2.0  # pixels; thinner ground-truth boxes are dropped (the RPN cannot regress to them)
 
 
@@ -221,7 +223,8 @@ class SimSceneConfig:
 
     frames_per_scene: frames rendered per scene; steps_between: simulator steps (1/30 s each) between two
     rendered frames, so consecutive frames differ; table_cameras: cameras rendered in table-top scenes
-    (the exploration sees the table from the head and the chest).
+    (the exploration sees the table from the head and the chest); shifted_tables: share of the training
+    table scenes drawn with the factors ``table_shift`` on (the rest are plain tables).
     """
 
     width: int = 320
@@ -230,10 +233,14 @@ class SimSceneConfig:
     steps_between: int = 4
     table_cameras: tuple[str, ...] = ("head", "torso")
     objects_per_table: tuple[int, int] = (3, 6)
+    shifted_tables: float = 0.5
+    table_shift: tuple[str, ...] = PRETRAIN_TABLE_SHIFT
 
     def __post_init__(self) -> None:
         if min(self.width, self.height, self.frames_per_scene, self.steps_between) <= 0:
             raise ValueError("width, height, frames_per_scene and steps_between must be positive")
+        if not 0.0 <= self.shifted_tables <= 1.0:
+            raise ValueError(f"shifted_tables must be in [0, 1], got {self.shifted_tables}")
         if not 1 <= self.objects_per_table[0] <= self.objects_per_table[1]:
             raise ValueError(f"objects_per_table must be (lo, hi) with 1 <= lo <= hi, got {self.objects_per_table}")
 
@@ -264,8 +271,8 @@ def _random_exploration_pose(sim, rng: np.random.Generator, spread: float = 0.5)
 
 
 def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimSceneConfig = SimSceneConfig(),
-               motions: tuple[str, ...] | None = None, groups: list[tuple[int, str]] | None = None
-               ) -> Iterator[LabelledFrame]:
+               motions: tuple[str, ...] | None = None, groups: list[tuple[int, str]] | None = None,
+               shift: tuple[str, ...] | None = None) -> Iterator[LabelledFrame]:
     """Up to ``n`` labelled frames of hand-held or table-top scenes of the instances ``names``.
 
     Args:
@@ -274,6 +281,8 @@ def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimS
             (``objects_per_table`` random objects of ``names`` per scene, or the test groups' own
             arrangements when ``groups`` lists (group, arrangement) pairs; head and torso cameras).
         motions: hand-held motions to cycle through (default: all of r1det.sim.MOTIONS).
+        shift: table shift factors of every table scene; None: ``config.table_shift`` on a
+            ``config.shifted_tables`` share of the scenes (drawn from a stream of its own), plain tables otherwise.
     """
     from r1det.sim import MOTIONS
 
@@ -283,6 +292,7 @@ def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimS
         raise ValueError("names is empty")
     allowed = set(names)
     rng = np.random.default_rng(seed)
+    shift_rng = np.random.default_rng([seed, 7])  # its own stream: the share leaves the scenes' objects as they were
     motions = tuple(motions) if motions else MOTIONS
     produced = scene = 0
     max_scenes = 10 + 4 * n  # a scene that yields nothing (object out of view) must not loop forever
@@ -294,15 +304,17 @@ def sim_frames(sim, kind: str, names: list[str], n: int, seed: int, config: SimS
                                seed=seed * 100_003 + scene)
             cameras: tuple[str, ...] = ("head",)
         else:
+            factors = shift if shift is not None else (
+                config.table_shift if shift_rng.random() < config.shifted_tables else ())
             if groups:
                 group, arrangement = groups[scene % len(groups)]
-                sim.scene_table(group, arrangement, seed=seed * 100_003 + scene, shift=PRETRAIN_TABLE_SHIFT)
+                sim.scene_table(group, arrangement, seed=seed * 100_003 + scene, shift=factors)
             else:
                 lo, hi = config.objects_per_table
                 k = min(len(names), int(rng.integers(lo, hi + 1)))
                 objects = [str(o) for o in rng.choice(names, size=k, replace=False)]
                 sim.scene_table(int(rng.integers(5)), str(rng.choice(["A", "B"])), objects=objects,
-                                seed=seed * 100_003 + scene, shift=PRETRAIN_TABLE_SHIFT)
+                                seed=seed * 100_003 + scene, shift=factors)
             cameras = config.table_cameras
         for j in range(config.frames_per_scene):
             if kind == "table" and j % 4 == 0:

@@ -45,11 +45,21 @@ def training_frames(config: PretrainConfig, names: list[str]) -> Iterator[Labell
         sim.close()
 
 
+#: Scene kinds of the recall table: hand-held, the test groups' plain tables, and their tables with every
+#: factor of the table shift on (the scenes the refinement phase explores).
+TEST_KINDS: tuple[str, ...] = ("handheld", "table", "table_shifted")
+
+
 def test_frames(config: PretrainConfig, names: list[str], kind: str) -> Iterator[LabelledFrame]:
-    """``config.eval_frames`` frames of the TEST instances (never used to train), for proposal recall."""
+    """``config.eval_frames`` frames of the TEST instances (never used to train), for proposal recall.
+
+    kind: one of :data:`TEST_KINDS`.
+    """
+    if kind not in TEST_KINDS:
+        raise ValueError(f"kind must be one of {', '.join(TEST_KINDS)}, got {kind!r}")
     seed = config.seed + 1000
     if config.data == "synthetic":
-        for f in synthetic_frames(config.eval_frames, seed + (kind == "table"),
+        for f in synthetic_frames(config.eval_frames, seed + TEST_KINDS.index(kind),
                                   (config.scenes.height, config.scenes.width), classes=names):
             yield dataclasses.replace(f, source=kind)
         return
@@ -58,7 +68,10 @@ def test_frames(config: PretrainConfig, names: list[str], kind: str) -> Iterator
         if kind == "handheld":
             yield from sim_frames(sim, "handheld", names, config.eval_frames, seed, config.scenes)
         else:
+            from r1det.sim.shift import SHIFT_FACTORS
+
             groups = [(g, a) for a in ("A", "B") for g in range(5)]
-            yield from sim_frames(sim, "table", names, config.eval_frames, seed, config.scenes, groups=groups)
+            yield from sim_frames(sim, "table", names, config.eval_frames, seed, config.scenes, groups=groups,
+                                  shift=SHIFT_FACTORS if kind == "table_shifted" else ())
     finally:
         sim.close()

@@ -35,6 +35,7 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"- source: {d['description']['kind']}; seed {c['seed']}",
         f"- {d['train_frames']} frames ({d['train_sources']}), {d['train_instances']} instances, "
         f"{d['train_scenes']} scenes",
+        *_shift_lines(c),
         f"- ground-truth boxes: {_boxes_text(d['train_boxes'])}",
         f"- schedule: {c['epochs']} epochs planned, batch {c['batch_size']}, AdamW lr {c['lr']} (warm-up "
         f"{c['warmup_iters']} batches, cosine to 5 %), weight decay {c['weight_decay']}; "
@@ -70,6 +71,16 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "Measure recall only: `python -m r1det.detection.pretrain.train --eval-only` (renders the test frames",
               "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
+
+
+def _shift_lines(c: dict[str, Any]) -> list[str]:
+    """The table scenes' shift (absent from the metrics of weights made before it existed)."""
+    scenes = c.get("scenes", {})
+    if c.get("data") != "sim" or "shifted_tables" not in scenes:
+        return []
+    factors = ", ".join(scenes["table_shift"]) or "none"
+    return [f"- table scenes: {scenes['shifted_tables']:.0%} with the table shift's factors {factors} on "
+            "(r1det.sim.shift; the rooms drawn per scene, never a test table's), the rest plain tables"]
 
 
 def _boxes_text(b: dict[str, float]) -> str:

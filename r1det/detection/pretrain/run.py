@@ -26,7 +26,7 @@ from r1det.detection.offline.stage import OfflineStage, OfflineStageConfig
 from r1det.detection.offline.weights import load_stage, round_to_storage, save_stage
 from r1det.detection.pretrain.config import PretrainConfig
 from r1det.detection.pretrain.data import TrunkCache, box_size_summary, build_cache
-from r1det.detection.pretrain.frames import test_frames, training_frames
+from r1det.detection.pretrain.frames import TEST_KINDS, test_frames, training_frames
 from r1det.detection.pretrain.loop import feature_statistics, train_stage
 from r1det.detection.pretrain.model_card import CARD_FILENAME, write_model_card
 from r1det.detection.pretrain.recall import cache_recall
@@ -75,7 +75,7 @@ class PretrainRun:
     def recall_table(self, stage: OfflineStage) -> dict[str, dict[str, Any]]:
         """Recall per test scene kind, with the test boxes' size summary."""
         out = {}
-        for kind in ("handheld", "table"):
+        for kind in TEST_KINDS:
             cache = self.test_cache(kind)
             r = cache_recall(stage, cache, self.config.recall_iou, self.config.recall_top_n, f"recall ({kind})")
             out[kind] = {"frames": len(cache), "hits": r.hits, "total": r.total, "recall": r.recall,
@@ -133,6 +133,6 @@ def train_and_ship(run: PretrainRun, out: Path, command: str) -> int:
 
 
 def print_recall(recall: dict[str, dict[str, Any]]) -> None:
-    print(f"{'scenes':<10} {'frames':>7} {'gt':>6} {'recall':>8}")
+    print(f"{'scenes':<14} {'frames':>7} {'gt':>6} {'recall':>8}")
     for kind, v in recall.items():
-        print(f"{kind:<10} {v['frames']:>7} {v['total']:>6} {v['recall']:>8.4f}")
+        print(f"{kind:<14} {v['frames']:>7} {v['total']:>6} {v['recall']:>8.4f}")

@@ -19,6 +19,7 @@ from r1det.detection.offline.backbone import EfficientNetLite0Backbone
 from r1det.detection.offline.extractor import WEIGHTS_FILENAME
 from r1det.detection.offline.stage import OfflineStageConfig
 from r1det.detection.pretrain.config import PretrainConfig
+from r1det.detection.pretrain.data import SimSceneConfig
 from r1det.detection.pretrain.frames import split_names
 from r1det.detection.pretrain.run import PretrainRun, evaluate_only, train_and_ship
 
@@ -36,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=PretrainConfig.lr)
     p.add_argument("--train-minutes", type=float, default=0.0, help="cap on training wall time (0: none)")
     p.add_argument("--data", choices=("sim", "synthetic"), default="sim")
+    p.add_argument("--shifted-tables", type=float, default=SimSceneConfig.shifted_tables,
+                   help="share of the training table scenes with the table shift on (0: plain tables only)")
     p.add_argument("--cache-dir", type=Path, default=None, help="keep trunk-feature caches here (reused if present)")
     p.add_argument("--eval-only", action="store_true", help="only measure the proposal recall of --weights")
     p.add_argument("--weights", type=Path, default=None, help="weights to evaluate (default: OUT/offline_stage.pt)")
@@ -48,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     config = PretrainConfig(seed=args.seed, data=args.data, frames=args.frames, eval_frames=args.eval_frames,
                             epochs=args.epochs, max_batches=args.max_batches, batch_size=args.batch_size, lr=args.lr,
-                            train_minutes=args.train_minutes)
+                            train_minutes=args.train_minutes,
+                            scenes=SimSceneConfig(shifted_tables=args.shifted_tables))
     torch.manual_seed(config.seed)
     pre_names, test_names, description = split_names(config)
     run = PretrainRun(config, OfflineStageConfig(), EfficientNetLite0Backbone(), pre_names, test_names, description,

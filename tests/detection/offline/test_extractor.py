@@ -199,7 +199,7 @@ def test_shipped_weights_reach_high_recall_on_unseen_test_objects():
     try:
         scenes = SimSceneConfig(frames_per_scene=2, steps_between=6)
         got = list(sim_frames(sim, "handheld", names[::4], 6, seed=77, config=scenes))
-        got += list(sim_frames(sim, "table", names, 6, seed=78, config=scenes, groups=[(1, "A"), (3, "B")]))
+        got += list(sim_frames(sim, "table", names, 6, seed=78, config=scenes, groups=[(1, "A"), (3, "B")], shift=()))
     finally:
         sim.close()
     assert got, "the simulator produced no labelled frames"

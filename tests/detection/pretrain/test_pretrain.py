@@ -15,6 +15,7 @@ from r1det.detection.offline.stage import OfflineStage
 from r1det.detection.offline.weights import load_stage
 from r1det.detection.pretrain.config import PretrainConfig
 from r1det.detection.pretrain.data import (
+    SimSceneConfig,
     TrunkCache,
     build_cache,
     keep_valid_boxes,
@@ -174,6 +175,8 @@ def test_config_validation():
         PretrainConfig(data="imagenet")
     with pytest.raises(ValueError, match="positive"):
         PretrainConfig(frames=0)
+    with pytest.raises(ValueError, match="shifted_tables"):
+        SimSceneConfig(shifted_tables=1.5)
 
 
 def test_pretrain_main_end_to_end_writes_loadable_weights(tmp_path):
@@ -187,13 +190,29 @@ def test_pretrain_main_end_to_end_writes_loadable_weights(tmp_path):
     metrics = json.loads((out / "offline_stage_metrics.json").read_text())
     assert metrics["data"]["train_frames"] == 8 and len(metrics["losses"]) == 1
     assert metrics["data"]["train_scenes"] == 8 and metrics["losses"][0]["batches"] == 2
-    assert set(metrics["recall"]) == {"handheld", "table"}
+    assert set(metrics["recall"]) == {"handheld", "table", "table_shifted"}
     assert 0.0 <= metrics["recall"]["table"]["recall"] <= 1.0
     assert loaded.normalizer.mean_norm == pytest.approx(metrics["normalizer"]["mean_norm"])
     card = (out / "MODEL_CARD.md").read_text()
     assert "Proposal recall" in card and "| 1 |" in card
-    assert len(list((tmp_path / "cache").iterdir())) == 3  # train + two test caches, reused by --eval-only
+    assert len(list((tmp_path / "cache").iterdir())) == 4  # train + three test caches, reused by --eval-only
     assert main(["--data", "synthetic", "--frames", "8", "--eval-frames", "4", "--out", str(out),
                  "--cache-dir", str(tmp_path / "cache"), "--eval-only"]) == 0
     again = json.loads((out / "offline_stage_recall.json").read_text())
     assert again["table"]["recall"] == pytest.approx(metrics["recall"]["table"]["recall"])
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_the_shifted_share_of_pretraining_tables_has_the_pretraining_shift_on(share):
+    from r1det.detection.pretrain.data import PRETRAIN_TABLE_SHIFT, sim_frames
+    from r1det.sim import Catalog, SimConfig, Simulator
+
+    names = [o.name for o in Catalog(seed=0).pretrain]
+    scenes = SimSceneConfig(width=160, height=120, frames_per_scene=1, steps_between=1, shifted_tables=share)
+    with Simulator(SimConfig(width=160, height=120, seed=0, catalog_seed=0)) as sim:
+        shifts = set()
+        for frame in sim_frames(sim, "table", names, 3, seed=5, config=scenes):
+            assert set(frame.labels) <= set(names)  # never a test object, nor a box of a hidden one
+            shifts.add(sim.scene.shift)
+    assert shifts == {PRETRAIN_TABLE_SHIFT if share else ()}
+    assert "clutter" not in PRETRAIN_TABLE_SHIFT  # its distractors carry no box: the RPN would learn them as background
