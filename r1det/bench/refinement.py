@@ -113,6 +113,11 @@ def _voc(dets, frames, names) -> tuple[float, dict[str, float]]:
     return float(r.map), {str(k): float(v) for k, v in r.ap_per_class.items()}
 
 
+def _poses(sim, names) -> dict[str, str]:
+    """The resting pose of each of ``names`` in the simulator's current table scene ("upright", "side", ...)."""
+    return {n: sim.scene.poses[n] for n in names}
+
+
 def _label_map(labelled, frames_by_seq, names, annotators) -> float:
     """VOC07 mAP of the annotations of ``annotators`` as detections (score 1) against their frames' truth."""
     chosen = [lab for lab in labelled.values() if lab.annotator in annotators and lab.seq in frames_by_seq]
@@ -176,7 +181,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     b = explore(sim, detector, tour, g, "B", record_only=True, score_every=cfg.score_every, desc=f"group {g} tour B")
     before_b, ap_before_b = _voc(b.dets, b.frames, names)
     out: dict[str, Any] = {"objects": names, "frames_B": len(b.frames), "before_B": before_b,
-                           "ap_before_B": ap_before_b}
+                           "ap_before_B": ap_before_b, "poses_B": _poses(sim, names)}
     wirings = {"weak": (Wiring(), None), "paper_thresholds": (Wiring(), SelectorConfig(0.3, 0.4, 0.1)),
                "al_only": (Wiring(self_labels=False, asks="human"), None),
                "ssl_only": (Wiring(self_labels=True, asks="none"), None)}
@@ -195,7 +200,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
             if variant == "weak":
                 frames_a, dets_before = exp.frames, exp.dets
                 before_a, ap_before = _voc(dets_before, frames_a, names)
-                out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before)
+                out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before,
+                           poses_A=_poses(sim, names))
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0

@@ -108,6 +108,32 @@ def object_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def pose_table(result: dict[str, Any]) -> str:
+    """Markdown: AP (%) on arrangement B per object with its resting pose on A and on B, before and after the
+    system's refinement, and the mean after refinement of the objects whose B pose A never showed against
+    the others (what refining on A can teach about B); empty for results without poses."""
+    rows, new, same = [], [], []
+    for seed, s in result["seeds"].items():
+        for g, grp in s["groups"].items():
+            if "poses_A" not in grp or "poses_B" not in grp or "weak" not in grp:
+                continue
+            for obj in grp["objects"]:
+                pa, pb = grp["poses_A"][obj], grp["poses_B"][obj]
+                after = grp["weak"].get("ap_after_B", {}).get(obj, float("nan"))
+                rows.append(f"| {seed} | {int(g) + 1} | {obj} | {pa} | {pb} | "
+                            f"{100 * grp.get('ap_before_B', {}).get(obj, float('nan')):.1f} | {100 * after:.1f} |")
+                (same if pa == pb else new).append(after)
+    if not rows:
+        return ""
+    def mean(v: list[float]) -> str:
+        return f"{100 * float(np.nanmean(v)):.1f} % over {len(v)}" if v else "none"
+    return "\n".join(["**AP per object on arrangement B (%), with its pose on A and B**", "",
+                      "| seed | group | object | pose on A | pose on B | before | after (system) |",
+                      "|---|---|---|---|---|---|---|", *rows, "",
+                      f"After refinement on A, the objects lying on B in a pose A did not show: {mean(new)}; "
+                      f"in the pose they had on A: {mean(same)}."])
+
+
 def write_report(result: dict[str, Any], path: Path, command: str, figures: dict[str, Path]) -> None:
     """The markdown report at ``path`` (atomically): how it was made, the tables, the figures (linked
     relative to ``path``) and the goals missed, by how much."""
@@ -124,6 +150,8 @@ def write_report(result: dict[str, Any], path: Path, command: str, figures: dict
     if missed:
         lines += ["**Goals missed**: " + "; ".join(f"{r['measure']} by {r['short']:.1f}" for r in missed) + ".", ""]
     lines += [object_table(result), ""]
+    if poses := pose_table(result):
+        lines += [poses, ""]
     titles = {"groups": "mAP per group before and after refinement (ours: bars; the paper's: black marks)",
               "manual": "mAP against the images a human annotated, one point per refinement",
               "examples": "The busiest frame of each group's A exploration and B tour, before and after (cf. the "

@@ -187,3 +187,17 @@ def test_the_live_run_gets_the_demo_manifest_with_the_seed_and_compares_table_on
     ref = {"0": {"groups": {"1": {"before_A": 0.5, "weak": {"after_A": 0.9}}}}}
     [row] = agreement(live, ref)
     assert row["group"] == "1" and row["d_before"] == pytest.approx(-0.1) and row["d_after"] == pytest.approx(-0.05)
+
+
+def test_the_pose_table_splits_b_by_whether_a_showed_the_pose():
+    from r1det.bench.refinement_report import pose_table
+
+    result = _result(groups=(0, 1))
+    assert pose_table(result) == ""  # results made before poses were kept
+    for g, (pose_b, ap) in enumerate([("side", 0.2), ("upright", 0.8)]):
+        grp = result["seeds"]["0"]["groups"][str(g)]
+        grp.update(poses_A={f"mug_{g}": "upright"}, poses_B={f"mug_{g}": pose_b}, ap_before_B={f"mug_{g}": 0.1})
+        grp["weak"]["ap_after_B"] = {f"mug_{g}": ap}
+    text = pose_table(result)
+    assert "| 0 | 1 | mug_0 | upright | side | 10.0 | 20.0 |" in text
+    assert "did not show: 20.0 % over 1; in the pose they had on A: 80.0 % over 1." in text
