@@ -39,6 +39,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--data", choices=("sim", "synthetic"), default="sim")
     p.add_argument("--shifted-tables", type=float, default=SimSceneConfig.shifted_tables,
                    help="share of the training table scenes with the table shift on (0: plain tables only)")
+    p.add_argument("--table-shift", default=",".join(SimSceneConfig.table_shift),
+                   help="comma-separated shift factors of those scenes (r1det.sim.shift; clutter's distractors "
+                        "carry no box)")
     p.add_argument("--cache-dir", type=Path, default=None, help="keep trunk-feature caches here (reused if present)")
     p.add_argument("--eval-only", action="store_true", help="only measure the proposal recall of --weights")
     p.add_argument("--weights", type=Path, default=None, help="weights to evaluate (default: OUT/offline_stage.pt)")
@@ -52,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     config = PretrainConfig(seed=args.seed, data=args.data, frames=args.frames, eval_frames=args.eval_frames,
                             epochs=args.epochs, max_batches=args.max_batches, batch_size=args.batch_size, lr=args.lr,
                             train_minutes=args.train_minutes,
-                            scenes=SimSceneConfig(shifted_tables=args.shifted_tables))
+                            scenes=SimSceneConfig(shifted_tables=args.shifted_tables,
+                                                  table_shift=tuple(f for f in args.table_shift.split(",") if f)))
     torch.manual_seed(config.seed)
     pre_names, test_names, description = split_names(config)
     run = PretrainRun(config, OfflineStageConfig(), EfficientNetLite0Backbone(), pre_names, test_names, description,

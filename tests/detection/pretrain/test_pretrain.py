@@ -182,13 +182,15 @@ def test_config_validation():
 def test_pretrain_main_end_to_end_writes_loadable_weights(tmp_path):
     out = tmp_path / "models"
     rc = main(["--data", "synthetic", "--frames", "8", "--epochs", "1", "--eval-frames", "4", "--out", str(out),
-               "--cache-dir", str(tmp_path / "cache")])
+               "--cache-dir", str(tmp_path / "cache"), "--shifted-tables", "0.25", "--table-shift", "viewpoint,poses"])
     assert rc == 0
     assert sorted(p.name for p in out.iterdir()) == ["MODEL_CARD.md", "offline_stage.pt", "offline_stage_metrics.json"]
     loaded = load_stage(out / "offline_stage.pt")
     assert set(loaded.stage.classes) <= set(synthetic_class_names()[:12])  # pre-training split only
     metrics = json.loads((out / "offline_stage_metrics.json").read_text())
     assert metrics["data"]["train_frames"] == 8 and len(metrics["losses"]) == 1
+    assert metrics["config"]["scenes"]["table_shift"] == ["viewpoint", "poses"]
+    assert metrics["config"]["scenes"]["shifted_tables"] == 0.25
     assert metrics["data"]["train_scenes"] == 8 and metrics["losses"][0]["batches"] == 2
     assert set(metrics["recall"]) == {"handheld", "table", "table_shifted"}
     assert 0.0 <= metrics["recall"]["table"]["recall"] <= 1.0
@@ -197,7 +199,8 @@ def test_pretrain_main_end_to_end_writes_loadable_weights(tmp_path):
     assert "Proposal recall" in card and "| 1 |" in card
     assert len(list((tmp_path / "cache").iterdir())) == 4  # train + three test caches, reused by --eval-only
     assert main(["--data", "synthetic", "--frames", "8", "--eval-frames", "4", "--out", str(out),
-                 "--cache-dir", str(tmp_path / "cache"), "--eval-only"]) == 0
+                 "--cache-dir", str(tmp_path / "cache"), "--shifted-tables", "0.25", "--table-shift", "viewpoint,poses",
+                 "--eval-only"]) == 0
     again = json.loads((out / "offline_stage_recall.json").read_text())
     assert again["table"]["recall"] == pytest.approx(metrics["recall"]["table"]["recall"])
 
