@@ -25,11 +25,13 @@ from r1det.detection.offline.backbone import EfficientNetLite0Backbone, images_t
 from r1det.detection.offline.stage import padded_size
 from r1det.detection.serialization import atomic_write_bytes
 
-#: Default table shift of the shifted share of the pre-training table scenes (``SimSceneConfig``): every
-#: factor of :mod:`r1det.sim.shift` but clutter, whose distractors carry no box and would be taught to the RPN as
-#: background. The rooms are drawn per scene from the same distribution as the test tables' rooms, never the test
-#: tables' own (a room is keyed by the objects on the table, and pre-training tables hold pre-training objects).
-PRETRAIN_TABLE_SHIFT: tuple[str, ...] = ("viewpoint", "poses", "room", "camera")
+#: Default table shift of the shifted share of the pre-training table scenes (``SimSceneConfig``): the geometric
+#: factors of :mod:`r1det.sim.shift`, viewpoint and poses. Measured (docs/sim.md, "The table's domain shift"):
+#: adding room and camera lifted the shifted table a little more but cost 0.15 hand-held mAP, most likely as instances
+#: of a category differ mostly in colour and texture, which changing light and noise teach the RoI features to
+#: ignore; clutter's distractors carry no box and would be learned as background. Rooms, when on, are drawn
+#: per scene (keyed by the objects on the table), never a test table's.
+PRETRAIN_TABLE_SHIFT: tuple[str, ...] = ("viewpoint", "poses")
 MIN_BOX_SIDE = 2.0  # pixels; thinner ground-truth boxes are dropped (the RPN cannot regress to them)
 
 

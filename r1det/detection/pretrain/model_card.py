@@ -79,8 +79,9 @@ def _shift_lines(c: dict[str, Any]) -> list[str]:
     if c.get("data") != "sim" or "shifted_tables" not in scenes:
         return []
     factors = ", ".join(scenes["table_shift"]) or "none"
+    rooms = "; the rooms drawn per scene, never a test table's" if "room" in scenes["table_shift"] else ""
     return [f"- table scenes: {scenes['shifted_tables']:.0%} with the table shift's factors {factors} on "
-            "(r1det.sim.shift; the rooms drawn per scene, never a test table's), the rest plain tables"]
+            f"(r1det.sim.shift{rooms}), the rest plain tables"]
 
 
 def _boxes_text(b: dict[str, float]) -> str:
