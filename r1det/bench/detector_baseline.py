@@ -11,7 +11,9 @@ held-out frames at fixed points of that clock and at the end of every epoch.
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -189,7 +191,8 @@ class _FineTuning:
         for g in self.opt.param_groups:
             g["lr"] = cfg.lr * warm
         losses = self.model([_to_input(f) for f in batch], _targets(batch, self.class_index))
-        loss = sum(losses.values())
+        # reduce, not sum(): the same additions without sum's int 0 start, so the type stays Tensor
+        loss: torch.Tensor = functools.reduce(operator.add, losses.values())
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.params, cfg.clip_grad_norm)

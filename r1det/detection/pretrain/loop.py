@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 import sys
 import time
 
@@ -62,7 +64,8 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
             idx = order[b * config.batch_size:(b + 1) * config.batch_size]
             trunk, sizes = cache.batch(idx)
             losses = stage(trunk, sizes, make_targets(cache, idx, class_index))
-            loss = sum(losses.values())
+            # reduce, not sum(): the same additions without sum's int 0 start, so the type stays Tensor
+            loss: torch.Tensor = functools.reduce(operator.add, losses.values())
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"non-finite loss at epoch {epoch}, batch {b}: {losses}")
             opt.zero_grad(set_to_none=True)
