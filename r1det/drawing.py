@@ -32,7 +32,8 @@ def draw_labelled_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[f
     return out
 
 
-def draw_scored_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[float]], scores: Sequence[float],
+def draw_scored_boxes(rgb: np.ndarray, boxes: np.ndarray | Sequence[Sequence[float]],
+                      scores: np.ndarray | Sequence[float],
                       labels: Sequence[str]) -> np.ndarray:
     """Copy of ``rgb`` uint8 [H, W, 3] with detections (xyxy pixels [N, 4], scores [N], labels [N]) drawn, each
     captioned "label score" in its class colour (:func:`class_color`)."""

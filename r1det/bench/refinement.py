@@ -32,11 +32,14 @@ import platform
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from r1det.config import build_config, parse_overrides
+from r1det.refinement.tracking import TrackerConfig
 
 __all__ = ["RefinementBenchConfig", "VARIANTS", "run", "main"]
 
@@ -71,6 +74,7 @@ class RefinementBenchConfig:
         variants: the refinements run besides "none" (:data:`VARIANTS`).
         view_jitter_deg: how far the evaluation tour's poses move from the trajectory's.
         threads: torch CPU threads.
+        tracker: the annotation tracker's settings in every exploration (``--tracker KEY=VALUE``).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -80,6 +84,7 @@ class RefinementBenchConfig:
     variants: tuple[str, ...] = VARIANTS
     view_jitter_deg: float = 6.0
     threads: int = 2
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def __post_init__(self) -> None:
         if not self.seeds or min(self.seeds) < 0:
@@ -194,7 +199,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
             exp = None
         else:
             wiring, thresholds = wirings[variant]
-            exp = explore(sim, detector, traj, g, "A", wiring, thresholds, score_every=cfg.score_every,
+            exp = explore(sim, detector, traj, g, "A", wiring, thresholds, cfg.tracker, score_every=cfg.score_every,
                           desc=f"group {g} explore A ({variant})")
             samples = exp.samples()
             if variant == "weak":
@@ -306,6 +311,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--variants", default=None, help=f"comma-separated refinements among {','.join(VARIANTS)}")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
     p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
+    p.add_argument("--tracker", action="append", default=[], metavar="KEY=VALUE",
+                   help="an annotation tracker setting (TrackerConfig), e.g. check_unseen=false; repeatable")
     p.add_argument("--json", type=Path, default=Path("bench_refinement.json"), metavar="FILE",
                    help="write the results here (default bench_refinement.json); the figures go next to it")
     p.add_argument("--report", type=Path, default=None, metavar="FILE",
@@ -362,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
         for key in ("train_frames", "threads"):
             if getattr(a, key) is not None:
                 given[key] = getattr(a, key)
+        if a.tracker:
+            given["tracker"] = build_config(TrackerConfig, parse_overrides(a.tracker))
         cfg = RefinementBenchConfig.quick(**given) if a.quick else RefinementBenchConfig(**given)
         weights = Path(a.weights) if a.weights is not None else shipped_weights_path()
     except (ValueError, FileNotFoundError) as exc:

@@ -112,7 +112,9 @@ def pose_table(result: dict[str, Any]) -> str:
     """Markdown: AP (%) on arrangement B per object with its resting pose on A and on B, before and after the
     system's refinement, and the mean after refinement of the objects whose B pose A never showed against
     the others (what refining on A can teach about B); empty for results without poses."""
-    rows, new, same = [], [], []
+    rows: list[str] = []
+    new: list[float] = []
+    same: list[float] = []
     for seed, s in result["seeds"].items():
         for g, grp in s["groups"].items():
             if "poses_A" not in grp or "poses_B" not in grp or "weak" not in grp:

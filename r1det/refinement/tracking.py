@@ -19,7 +19,11 @@ holds, and otherwise forwarded to a human with one cause, checked in this order:
   ``min_inside`` of its box is inside the image, or the box collapsed (a side under ``min_box_px``);
   a failed track stays failed until the next human answer;
 * ``overlap``: two boxes of different labels overlap with IoU > ``overlap_iou``;
-* ``too_old``: the tracks were initialised more than ``max_time`` seconds before frame ``s`` was tracked.
+* ``too_old``: the tracks were initialised more than ``max_time`` seconds before frame ``s`` was tracked;
+* ``unseen``: the detector sees what the tracks do not cover: a box of the ask scoring at least
+  ``unseen_score`` overlaps no track that holds by more than ``unseen_iou`` (an object that came into view
+  after the human's answer, or one a track drifted off). The human's guess then holds the tracks and these
+  boxes.
 
 Policies, chosen so that the output is a function of the inputs' order (and the injected clock):
 
@@ -46,6 +50,7 @@ boxes, boxes outside the image or empty, labels not matching the detector's rule
 from __future__ import annotations
 
 import logging
+import math
 import re
 import time
 from collections import Counter, OrderedDict, deque
@@ -62,7 +67,7 @@ from r1det.detection.service.commands import valid_label
 log = logging.getLogger(__name__)
 
 #: the causes of an ask sent to a human, in the order they are checked
-CAUSES: tuple[str, ...] = ("no_tracks", "track_failed", "overlap", "too_old")
+CAUSES: tuple[str, ...] = ("no_tracks", "track_failed", "overlap", "too_old", "unseen")
 _EDGE_TOLERANCE_PX = 1.0  # a human's box may reach this far past the image border (then it is clipped)
 
 
@@ -83,6 +88,8 @@ class TrackerConfig:
         hold_timeout: seconds an ask waits for its frame before its own image is tracked instead.
         min_box_px: a tracked box with a side shorter than this (pixels, inside the image) has collapsed.
         min_inside: a tracked box with less than this fraction of its area inside the image has left it.
+        check_unseen: whether a detector box of an ask scoring at least ``unseen_score`` and overlapping
+            no holding track by more than ``unseen_iou`` (IoU) sends the ask to a human (cause ``unseen``).
     """
 
     algorithm: str = "medianflow"
@@ -95,6 +102,9 @@ class TrackerConfig:
     hold_timeout: float = 2.0
     min_box_px: float = 4.0
     min_inside: float = 0.5
+    check_unseen: bool = True
+    unseen_score: float = 0.3
+    unseen_iou: float = 0.3
 
     def __post_init__(self) -> None:
         parent = getattr(super(), "__post_init__", None)
@@ -102,9 +112,11 @@ class TrackerConfig:
             parent()
         if self.max_time <= 0 or self.human_timeout <= 0 or self.hold_timeout <= 0:
             raise ValueError("max_time, human_timeout and hold_timeout must be positive seconds")
-        if not 0 < self.overlap_iou <= 1 or not 0 < self.min_inside <= 1:
-            raise ValueError(f"overlap_iou and min_inside must be in (0, 1], got {self.overlap_iou}, "
-                             f"{self.min_inside}")
+        if not 0 < self.overlap_iou <= 1 or not 0 < self.min_inside <= 1 or not 0 <= self.unseen_iou < 1:
+            raise ValueError(f"overlap_iou and min_inside must be in (0, 1], unseen_iou in [0, 1), got "
+                             f"{self.overlap_iou}, {self.min_inside}, {self.unseen_iou}")
+        if not math.isfinite(self.unseen_score):
+            raise ValueError(f"unseen_score must be a finite score, got {self.unseen_score}")
         if self.history < 1 or self.max_queued < 1 or self.max_held < 1 or self.min_box_px < 0:
             raise ValueError("history, max_queued and max_held must be >= 1, min_box_px >= 0")
         if not re.fullmatch(r"[a-z]+", self.algorithm):
@@ -186,13 +198,27 @@ class _Pending:
     since: float               # clock seconds when it went to the human
 
 
-def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: float) -> str | None:
+def unseen_boxes(tracks: FrameTracks | None, boxes: np.ndarray, scores: np.ndarray, min_score: float,
+                 max_iou: float) -> np.ndarray:
+    """Bool [N]: detector box n (``boxes`` [N, 4] xyxy pixels, ``scores`` [N]) scores at least ``min_score``
+    and overlaps no holding track of ``tracks`` by more than ``max_iou`` (IoU; any label)."""
+    sure = np.asarray(scores, np.float64).reshape(-1) >= min_score
+    if tracks is None or not sure.any():
+        return sure
+    held = tracks.boxes[~tracks.failed]
+    if len(held) == 0:
+        return sure
+    return sure & (iou(np.asarray(boxes, np.float32).reshape(-1, 4), held).max(axis=1) <= max_iou)
+
+
+def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: float, unseen: int = 0) -> str | None:
     """Why the tracks of one frame may not answer an ask (one of :data:`CAUSES`), or None when they may.
 
     Args:
         tracks: the frame's tracks (None: the frame was not tracked).
         overlap_iou: IoU above which two boxes of different labels overlap too much.
         max_time: seconds of track age beyond which they are too old.
+        unseen: how many of the ask's detector boxes no track covers (:func:`unseen_boxes`).
     """
     if tracks is None or len(tracks.labels) == 0:
         return "no_tracks"
@@ -205,6 +231,8 @@ def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: floa
         return "overlap"
     if tracks.age > max_time:
         return "too_old"
+    if unseen:
+        return "unseen"
     return None
 
 
@@ -435,7 +463,10 @@ class AnnotationTracker:
         frame = self.tracked.get(ask.seq)
         if frame is None:
             self.counts["frame_missing"] += 1
-        cause = quality_cause(frame, self.config.overlap_iou, self.config.max_time)
+        cfg = self.config
+        unseen = (unseen_boxes(frame, ask.boxes, ask.scores, cfg.unseen_score, cfg.unseen_iou) if cfg.check_unseen
+                  else np.zeros(len(ask.boxes), bool))
+        cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()))
         if cause is None:
             assert frame is not None
             self.counts["answered_by_tracker"] += 1
@@ -445,15 +476,18 @@ class AnnotationTracker:
         self.counts["sent_to_human"] += 1
         self.counts[f"cause_{cause}"] += 1
         self.pending = _Pending(ask, cause, self.clock())
-        return Actions(asks=[self._human_ask(ask, frame, cause)], exploration=[["pause", cause]])
+        return Actions(asks=[self._human_ask(ask, frame, cause, unseen)], exploration=[["pause", cause]])
 
     @staticmethod
-    def _human_ask(ask: AnnotationRequest, frame: FrameTracks | None, cause: str) -> AnnotationRequest:
-        """The ask for a human: the frame, the best guess (the tracks that hold, else the detector's)."""
+    def _human_ask(ask: AnnotationRequest, frame: FrameTracks | None, cause: str,
+                   unseen: np.ndarray) -> AnnotationRequest:
+        """The ask for a human: the frame, the best guess (the tracks that hold and the detector's boxes
+        they do not cover (``unseen``, bool [N] over the ask's boxes), else the detector's)."""
         if frame is not None and (~frame.failed).any():
             ok = ~frame.failed
-            boxes, labels = frame.boxes[ok], [lab for lab, k in zip(frame.labels, ok) if k]
-            scores = np.ones(len(labels), np.float32)
+            boxes = np.concatenate([frame.boxes[ok], ask.boxes[unseen]])
+            labels = [lab for lab, k in zip(frame.labels, ok) if k] + [lab for lab, u in zip(ask.labels, unseen) if u]
+            scores = np.concatenate([np.ones(int(ok.sum()), np.float32), ask.scores[unseen]])
         else:
             boxes, labels, scores = ask.boxes, list(ask.labels), ask.scores
         return AnnotationRequest(seq=ask.seq, stamp=ask.stamp, request_id=ask.request_id, image=ask.image,
@@ -573,4 +607,4 @@ def image_of(msg: Image) -> np.ndarray | None:
 
 
 __all__ = ["AnnotationTracker", "TrackerConfig", "Actions", "FrameTracks", "CAUSES",
-           "quality_cause", "check_boxes", "image_of"]
+           "quality_cause", "unseen_boxes", "check_boxes", "image_of"]

@@ -119,7 +119,9 @@ class CameraEffects:
         """
         cfg = self.config
         kernel = blur_kernel(*sweep_px)
-        img = cv2.filter2D(rgb, -1, kernel, borderType=cv2.BORDER_REFLECT) if kernel is not None else rgb
+        # asarray: no copy (both are uint8 already); it gives mypy the dtype that indexes the look-up tables
+        img = np.asarray(cv2.filter2D(rgb, -1, kernel, borderType=cv2.BORDER_REFLECT) if kernel is not None
+                         else rgb, np.uint8)
         mean = float(_LINEAR[img[::4, ::4]].mean())  # metering on every 16th pixel
         target = float(np.clip(cfg.ae_target / max(mean, 1e-4), *cfg.ae_gain))
         dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)

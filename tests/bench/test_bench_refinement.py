@@ -22,6 +22,16 @@ def test_settings_are_checked():
         Wiring(asks="robot")
 
 
+def test_tracker_settings_come_from_the_command_line_and_bad_ones_are_refused(capsys):
+    from r1det.bench.refinement import main
+
+    for bad, why in ((["--tracker", "bogus=1"], "unknown settings ['bogus']"),
+                     (["--tracker", "unseen_score=high"], "unseen_score"), (["--tracker", "check_unseen"], "key=value")):
+        with pytest.raises(SystemExit) as exc:
+            main(["--quick", *bad])
+        assert exc.value.code == 2 and why in capsys.readouterr().err
+
+
 def test_the_tour_moves_every_pose_a_little_within_the_limits():
     traj = load_trajectory()
     tour = perturbed(traj, np.random.default_rng(0), degrees=6.0, heave_m=0.04)

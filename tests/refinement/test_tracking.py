@@ -212,6 +212,44 @@ def test_quality_cause_order_and_empty_input():
     assert quality_cause(ft(both, ["a", "b"], [False, False], 30), 0.7, 20) == "overlap"
     assert quality_cause(ft(both, ["a", "a"], [False, False], 30), 0.7, 20) == "too_old"
     assert quality_cause(ft(both, ["a", "a"], [False, False], 5), 0.7, 20) is None
+    assert quality_cause(ft(both, ["a", "a"], [False, False], 30), 0.7, 20, unseen=1) == "too_old"
+    assert quality_cause(ft(both, ["a", "a"], [False, False], 5), 0.7, 20, unseen=1) == "unseen"
+
+
+def test_a_sure_detector_box_no_track_covers_asks_a_human_with_it_in_the_guess(clock):
+    tr = started(clock, unseen_score=0.3, unseen_iou=0.3)
+    tr.on_frame(1, scene(1))
+    new_object = np.array([[150, 20, 190, 50]], np.float32)  # where neither rectangle is
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      boxes=new_object, labels=["cup_3"], scores=[0.6], reason="low_box"))
+    guess = out.asks[0]
+    assert guess.reason == "unseen" and out.exploration == [["pause", "unseen"]]
+    assert guess.labels == [*LABELS, "cup_3"] and np.allclose(guess.boxes[2], new_object[0])
+    assert list(guess.scores) == pytest.approx([1.0, 1.0, 0.6])
+    assert tr.stats()["by_cause"]["unseen"] == 1
+
+
+@pytest.mark.parametrize("score, shift, answered", [(0.29, 0, True), (0.6, 3, True), (0.6, 200, False)])
+def test_the_unseen_check_wants_a_sure_box_off_every_track(clock, score, shift, answered):
+    """A box under unseen_score, or on a track (shifted 3 px), leaves the answer to the tracker."""
+    tr = started(clock, unseen_score=0.3, unseen_iou=0.3)
+    tr.on_frame(1, scene(1))
+    box = truth(1)[:1] + np.float32([shift, 0, shift, 0])
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      boxes=np.minimum(box, W - 1), labels=["mug_1"], scores=[score], reason="x"))
+    assert bool(out.annotations) is answered and bool(out.asks) is not answered
+
+
+def test_check_unseen_false_turns_the_check_off_and_a_score_must_be_finite(clock):
+    tr = started(clock, check_unseen=False)
+    tr.on_frame(1, scene(1))
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      boxes=[[150, 20, 190, 50]], labels=["cup_3"], scores=[5.0], reason="x"))
+    assert out.annotations and not out.asks
+    with pytest.raises(ValueError, match="unseen_score"):
+        TrackerConfig(unseen_score=float("nan"))
+    with pytest.raises(ValueError, match="unseen_iou"):
+        TrackerConfig(unseen_iou=1.0)
 
 
 # ---------------------------------------------------------------- one human ask at a time
