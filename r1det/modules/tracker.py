@@ -95,7 +95,7 @@ class TrackerModule(Module):
                      doc="to the detector: the tracker's answers (`annotator=tracker`) and the humans' "
                          "(with the asked frame attached)"),
             PortSpec("ask_out", cfg.ask_out, "out", AnnotationRequest, strict=True,
-                     doc="asks for a human, `reason` = no_tracks, track_failed, overlap or too_old"),
+                     doc="asks for a human, `reason` = no_tracks, track_failed, overlap, too_old or unseen"),
             PortSpec("exploration_out", cfg.exploration, "out", Bottle, strict=True,
                      doc="`pause <cause>` when a human is asked, `resume` when no ask is pending any more"),
             PortSpec("withdraw_out", cfg.withdraw, "out", Bottle, strict=True,
