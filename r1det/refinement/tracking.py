@@ -20,10 +20,12 @@ holds, and otherwise forwarded to a human with one cause, checked in this order:
   a failed track stays failed until the next human answer;
 * ``overlap``: two boxes of different labels overlap with IoU > ``overlap_iou``;
 * ``too_old``: the tracks were initialised more than ``max_time`` seconds before frame ``s`` was tracked;
-* ``unseen``: the detector sees what the tracks do not cover: a box of the ask scoring at least
-  ``unseen_score`` overlaps no track that holds by more than ``unseen_iou`` (an object that came into view
-  after the human's answer, or one a track drifted off). The human's guess then holds the tracks and these
-  boxes.
+* ``unseen``: the detector sees an object the tracks lack: a box of the ask scoring at least
+  ``unseen_score``, of a label no holding track has, overlapping no holding track by more than
+  ``unseen_iou`` (an object that came into view after the human's answer). A label a human left out of an
+  answer although the detector saw it that sure on the asked frame is *refuted* and triggers this no more
+  until ``stop`` (a distractor or a look-alike the detector names wrongly would otherwise ask the human at
+  every ask). The human's guess then holds the tracks and these boxes.
 
 Policies, chosen so that the output is a function of the inputs' order (and the injected clock):
 
@@ -88,8 +90,9 @@ class TrackerConfig:
         hold_timeout: seconds an ask waits for its frame before its own image is tracked instead.
         min_box_px: a tracked box with a side shorter than this (pixels, inside the image) has collapsed.
         min_inside: a tracked box with less than this fraction of its area inside the image has left it.
-        check_unseen: whether a detector box of an ask scoring at least ``unseen_score`` and overlapping
-            no holding track by more than ``unseen_iou`` (IoU) sends the ask to a human (cause ``unseen``).
+        check_unseen: whether a detector box of an ask scoring at least ``unseen_score``, of a label no
+            holding track has and overlapping none by more than ``unseen_iou`` (IoU), sends the ask to a
+            human (cause ``unseen``).
     """
 
     algorithm: str = "medianflow"
@@ -198,17 +201,22 @@ class _Pending:
     since: float               # clock seconds when it went to the human
 
 
-def unseen_boxes(tracks: FrameTracks | None, boxes: np.ndarray, scores: np.ndarray, min_score: float,
-                 max_iou: float) -> np.ndarray:
-    """Bool [N]: detector box n (``boxes`` [N, 4] xyxy pixels, ``scores`` [N]) scores at least ``min_score``
-    and overlaps no holding track of ``tracks`` by more than ``max_iou`` (IoU; any label)."""
-    sure = np.asarray(scores, np.float64).reshape(-1) >= min_score
-    if tracks is None or not sure.any():
-        return sure
-    held = tracks.boxes[~tracks.failed]
+def unseen_boxes(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str], scores: np.ndarray,
+                 min_score: float, max_iou: float, refuted: frozenset[str] | set[str] = frozenset()) -> np.ndarray:
+    """Bool [N]: detector box n (``boxes`` [N, 4] xyxy pixels, ``labels`` [N], ``scores`` [N]) scores at least
+    ``min_score``, its label is neither refuted nor that of a holding track of ``tracks``, and it overlaps
+    no holding track by more than ``max_iou`` (IoU)."""
+    out = np.asarray(scores, np.float64).reshape(-1) >= min_score
+    out &= np.array([lab not in refuted for lab in labels], bool).reshape(-1)
+    if tracks is None or not out.any():
+        return out
+    ok = ~tracks.failed
+    held = tracks.boxes[ok]
     if len(held) == 0:
-        return sure
-    return sure & (iou(np.asarray(boxes, np.float32).reshape(-1, 4), held).max(axis=1) <= max_iou)
+        return out
+    tracked = {lab for lab, k in zip(tracks.labels, ok) if k}
+    out &= np.array([lab not in tracked for lab in labels], bool)
+    return out & (iou(np.asarray(boxes, np.float32).reshape(-1, 4), held).max(axis=1) <= max_iou)
 
 
 def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: float, unseen: int = 0) -> str | None:
@@ -292,6 +300,7 @@ class AnnotationTracker:
         self.held: list[tuple[float, AnnotationRequest]] = []  # (clock when held, ask), by seq
         self.withdrawn: deque[str] = deque(maxlen=256)
         self.known_ids: deque[str] = deque(maxlen=1024)       # ids asked lately (repeats are dropped)
+        self.refuted: set[str] = set()  # labels a human left out although the detector was sure (no "unseen")
 
     # ------------------------------------------------------------ commands
     def propagate(self) -> Actions:
@@ -464,8 +473,8 @@ class AnnotationTracker:
         if frame is None:
             self.counts["frame_missing"] += 1
         cfg = self.config
-        unseen = (unseen_boxes(frame, ask.boxes, ask.scores, cfg.unseen_score, cfg.unseen_iou) if cfg.check_unseen
-                  else np.zeros(len(ask.boxes), bool))
+        unseen = (unseen_boxes(frame, ask.boxes, ask.labels, ask.scores, cfg.unseen_score, cfg.unseen_iou,
+                               self.refuted) if cfg.check_unseen else np.zeros(len(ask.boxes), bool))
         cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()))
         if cause is None:
             assert frame is not None
@@ -517,6 +526,8 @@ class AnnotationTracker:
         boxes = clip(np.asarray(reply.boxes, np.float64).reshape(-1, 4), img.width, img.height).astype(np.float32)
         self.counts["human_answers"] += 1
         self.pending = None
+        self.refuted |= {lab for lab, s in zip(p.ask.labels, p.ask.scores)
+                         if s >= self.config.unseen_score} - set(reply.labels)
         self._initialise(p.ask.seq, img.data, boxes, list(reply.labels))
         actions = Actions(annotations=[Annotation(seq=p.ask.seq, stamp=p.ask.stamp, request_id=p.ask.request_id,
                                                   image_seq=p.ask.seq, boxes=boxes, labels=list(reply.labels),
@@ -586,6 +597,7 @@ class AnnotationTracker:
             "frame_missing": c["frame_missing"],
             "held_own_image": c["held_own_image"],
             "track_failures": c["track_failures"],
+            "refuted": sorted(self.refuted),
             "tracks": len(self.tracks),
             "failed_tracks": sum(t.failed for t in self.tracks),
             "track_age_s": None if age is None else round(age, 3),

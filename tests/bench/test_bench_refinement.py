@@ -26,7 +26,8 @@ def test_tracker_settings_come_from_the_command_line_and_bad_ones_are_refused(ca
     from r1det.bench.refinement import main
 
     for bad, why in ((["--tracker", "bogus=1"], "unknown settings ['bogus']"),
-                     (["--tracker", "unseen_score=high"], "unseen_score"), (["--tracker", "check_unseen"], "key=value")):
+                     (["--tracker", "unseen_score=high"], "unseen_score"),
+                     (["--tracker", "check_unseen"], "key=value")):
         with pytest.raises(SystemExit) as exc:
             main(["--quick", *bad])
         assert exc.value.code == 2 and why in capsys.readouterr().err

@@ -229,15 +229,36 @@ def test_a_sure_detector_box_no_track_covers_asks_a_human_with_it_in_the_guess(c
     assert tr.stats()["by_cause"]["unseen"] == 1
 
 
-@pytest.mark.parametrize("score, shift, answered", [(0.29, 0, True), (0.6, 3, True), (0.6, 200, False)])
-def test_the_unseen_check_wants_a_sure_box_off_every_track(clock, score, shift, answered):
-    """A box under unseen_score, or on a track (shifted 3 px), leaves the answer to the tracker."""
+@pytest.mark.parametrize("label, score, shift, answered", [
+    ("cup_3", 0.6, 200, False),   # a sure box of an untracked label, off every track: a new object
+    ("cup_3", 0.29, 200, True),   # not sure enough
+    ("cup_3", 0.6, 3, True),      # on a track (shifted 3 px): that object under another name
+    ("mug_1", 0.6, 200, True),    # a tracked label elsewhere: a look-alike or a false positive, not new
+])
+def test_the_unseen_check_wants_a_sure_box_of_a_new_label_off_every_track(clock, label, score, shift, answered):
     tr = started(clock, unseen_score=0.3, unseen_iou=0.3)
     tr.on_frame(1, scene(1))
     box = truth(1)[:1] + np.float32([shift, 0, shift, 0])
     out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
-                                      boxes=np.minimum(box, W - 1), labels=["mug_1"], scores=[score], reason="x"))
+                                      boxes=np.minimum(box, W - 1), labels=[label], scores=[score], reason="x"))
     assert bool(out.annotations) is answered and bool(out.asks) is not answered
+
+
+def test_a_label_the_human_left_out_although_the_detector_was_sure_asks_no_more(clock):
+    """The first answer omits cup_3, which the detector saw at 0.6 on the asked frame: refuted until stop."""
+    tr = make(clock)
+    tr.on_frame(0, scene(0))
+    sure_cup = dict(boxes=[[150, 20, 190, 50]], labels=["cup_3"], scores=[0.6], reason="x")
+    first = AnnotationRequest(seq=0, stamp=0.0, request_id="ws-0", image=Image.rgb(scene(0), seq=0), **sure_cup)
+    assert tr.on_ask(first).asks[0].reason == "no_tracks"
+    tr.on_reply(answer(first))
+    assert tr.stats()["refuted"] == ["cup_3"]
+    tr.on_frame(1, scene(1))
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      **sure_cup))
+    assert out.annotations and not out.asks
+    tr.stop()
+    assert tr.stats()["refuted"] == []
 
 
 def test_check_unseen_false_turns_the_check_off_and_a_score_must_be_finite(clock):
