@@ -22,14 +22,15 @@ EXPLORE_BUDGET = 600.0
 START_BUDGET = 180.0
 
 #: One selector threshold: an image is asked for below it and self-labelled above it. The exploration holds six
-#: views, and the frames of one view score alike, so each view is asked or self-labelled as a whole. With the
-#: defaults (ask below 0.3 or with a box below 0.1, self-label above 0.5) whether any view is asked depended on
-#: the model: measured on the table's views, the image scores ran from 0.25 to 0.85 and one run on a busy
-#: machine asked 2 of 201 frames (its lowest view's boxes scored 0.10-0.15), too few for the tracker to answer
-#: any. The views lay on both sides of 0.5 in every run (lowest views 0.25-0.35, highest 0.75-1.0): with this
-#: threshold 5 runs (2 with both cores busy) asked 57-120 of 171-189 frames and self-labelled 69-114, and the
-#: tracker answered 55-116 of the asks (asks in a row at one view), like a table with a domain shift.
-SPLIT = 0.5
+#: views, and the frames of one view score alike, so each view is asked or self-labelled mostly as a whole. The
+#: value follows the image scores measured on the table this test explores (group 0, arrangement A, every
+#: factor of the table shift on, two objects taught from 60 frames each): on the plain table they ran from 0.25
+#: to 0.85 and 0.5 split them (5 runs asked 57-120 of 171-189 frames and self-labelled 69-114). With the shift
+#: on (2026-12-23, the pre-training weights of that day) they run from 0 to 0.6, most below 0.3: with 0.5 a run
+#: self-labelled none of 167 frames; with 0.25, two runs self-labelled 9 and 13 of 161-170 (too close to none);
+#: with 0.2, three runs asked 133-143 of 167-170 frames, self-labelled 27-34, the tracker answered 130-140 asks
+#: and the teacher 3, and the table's mAP went from 0.09-0.11 before to 0.72-0.75 after.
+SPLIT = 0.2
 #: The refinement tests' demo: 60 teaching frames per object (not the demo's 150, to keep the tests short)
 #: and the selector's one threshold SPLIT.
 REFINEMENT_SETTINGS = {
