@@ -32,7 +32,8 @@ def rpc_stats(client) -> dict[str, Any]:
     return reply.json() if reply.ok else {}
 
 
-def _wait(predicate, timeout: float, period: float = 0.5) -> bool:
+def wait_until(predicate, timeout: float, period: float = 0.5) -> bool:
+    """Poll ``predicate()`` every ``period`` seconds until it is true (True) or ``timeout`` seconds pass (False)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
@@ -49,10 +50,12 @@ def say(manager, sentence: str) -> str:
 
 
 def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 180.0,
-                     figure: Path | None = None, human: str = "teacher") -> tuple[LiveResult, LiveResult] | None:
+                     figure: Path | None = None, human: str = "teacher",
+                     classes: list[str] | None = None) -> tuple[LiveResult, LiveResult] | None:
     """Explore ``group``'s table-top ``arrangement`` and refine; the (before, after) scores, or None if the
     refinement did not run to its end. Prints the story as it goes. ``human``: who answers the tracker's asks,
-    the simulated ``teacher`` or a person on the web ``annotator``."""
+    the simulated ``teacher`` or a person on the web ``annotator``. ``classes``: the classes scored (default:
+    every class the detector knows; ``r1det bench refinement --live`` scores a group on its own objects)."""
     clients = {name: node.rpc_client(port, timeout=30) for name, port in (
         ("sim", "/sim/rpc"), ("manager", "/manager/rpc"), ("detector", "/detection/rpc"),
         ("explorer", "/exploration/rpc"), ("selector", "/WSModule/rpc"), ("tracker", "/AnnotationsPropagator/rpc"),
@@ -63,7 +66,8 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
     after = LiveScore(node, "/demo/after", detections="/detection/dets:o")
     annotations = AnnotationLog(node, "/demo/log", ["/WSModule/annotations:o", "/AnnotationsPropagator/annotations:o"])
     try:
-        classes = rpc_status(clients["detector"]).get("classes", [])
+        if classes is None:
+            classes = rpc_status(clients["detector"]).get("classes", [])
         print(f"\n[refine] the group's objects are on the table (arrangement {arrangement}); the robot explores it")
         clients["sim"].call(f"scene table {group} {arrangement}")
         time.sleep(1.0)  # frames of the person's scene still on their way through the detector
@@ -84,7 +88,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
                     print(f"  Robot:   {text}" + (f"  ({helper})" if text.startswith("I am not sure") else ""))
             return rpc_status(clients["manager"]).get("state") == "inference"
 
-        if not _wait(refining, timeout):
+        if not wait_until(refining, timeout):
             print(f"  (the refinement did not end within {timeout:g} s)")
             return None
         if asks > 3:
@@ -99,7 +103,7 @@ def refinement_story(node, group: int, arrangement: str = "A", timeout: float = 
         clients["gaze"].call("stop")
         after.start()
         clients["explorer"].call("start")
-        _wait(lambda: rpc_status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
+        wait_until(lambda: rpc_status(clients["explorer"]).get("state") in ("finished", "failed", "idle"), timeout)
         scored_after = after.stop(classes)
         _report(stats, last, scored_before, scored_after)
         if figure is not None:

@@ -10,16 +10,19 @@ import numpy as np
 
 from r1det.robot import CAMERAS, JOINT_NAMES
 
+from .camera_effects import CameraEffects
 from .catalog import Catalog
 from .config import SimConfig
 from .frame import CameraFrame, SimFrame
 from .gt import boxes_from_labels
-from .human import HAND_RADIUS_M, SHOULDER, arm_ik
-from .layout import table_layout
+from .human import paint_human, pose_person
 from .motion import MOTIONS, HandheldMotion
 from .objects import FLAT_CATEGORIES, HIDDEN_GROUP
 from .render import CameraRenderer
-from .world import HANDHELD_GROUP, TABLE_GROUP, TABLE_TOP_Z, build_world
+from .room import RoomLooks, draw_room_look
+from .shift import check_factors, neck_pitch_for, pick_distractors
+from .table_placement import mat2quat, place_on_table
+from .world import HANDHELD_GROUP, TABLE_GROUP, build_world
 
 #: Geom group of the catalog objects shown in the current scene.
 SHOWN_GROUP = 3
@@ -29,17 +32,6 @@ _PARK = np.array([0.0, 0.0, -20.0])
 _HEAD_CAM_OFFSET = np.array([0.1, 0.0, 0.1])  # head camera relative to the neck pivot at zero pose
 _NECK_PIVOT_Z = 1.02
 _R_FLAT_SHOW = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # face (+z) -> robot, +y up
-_R_FLAT_TABLE = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # lying, +y away from robot
-
-
-def _mat2quat(r: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(r, float).ravel())
-    return q
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 @dataclass
@@ -54,6 +46,10 @@ class SceneInfo:
         arrangement: "A"/"B" for table scenes, "" otherwise.
         seed: the scene seed.
         home: joint targets the scene started with (joints not named start at 0).
+        shift: the table shift's factors that are on (``()`` for hand-held scenes).
+        distractors: other catalog objects on the table (clutter factor); they get no ground-truth box.
+        poses: object name -> its resting pose on the table ("upright", "side", "upside_down",
+            "face_up", "face_down").
     """
 
     kind: str
@@ -63,6 +59,9 @@ class SceneInfo:
     arrangement: str = ""
     seed: int = 0
     home: dict[str, float] = field(default_factory=dict)
+    shift: tuple[str, ...] = ()
+    distractors: list[str] = field(default_factory=list)
+    poses: dict[str, str] = field(default_factory=dict)
 
 
 class Simulator:
@@ -92,6 +91,10 @@ class Simulator:
         self._motion: HandheldMotion | None = None
         self._held: str | None = None
         self._shown: list[str] = []
+        self._room = RoomLooks(self.model)
+        self._effects = {cam: CameraEffects() for cam in CAMERAS}
+        self._hide_boxes: frozenset[str] = frozenset()
+        self._scene_key: tuple[int, ...] = ()
         self.scene: SceneInfo = SceneInfo(kind="table", objects=[])
         self._last_call: tuple = ()
         self.scene_table(0, "A")
@@ -196,15 +199,16 @@ class Simulator:
         rng = self._rng(seed, 1, inst.index, MOTIONS.index(motion))
         self._set_room("handheld")
         self._show_only([name])
+        self._hide_boxes = frozenset()
         human_x = rng.uniform(0.85, 1.0)
         center = np.array([human_x - 0.33, rng.uniform(-0.05, 0.05), rng.uniform(1.0, 1.08)])
         base = _R_FLAT_SHOW if inst.category in FLAT_CATEGORIES else np.eye(3)
         yaw = rng.uniform(-0.35, 0.35)
         rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-        self._motion = HandheldMotion(motion, center, _mat2quat(rz @ base), rng)
+        self._motion = HandheldMotion(motion, center, mat2quat(rz @ base), rng)
         self._held = name
         self._human_base = np.array([human_x, center[1] - 0.12, 0.0])
-        self._paint_human(rng)
+        paint_human(self.model, self._world.human_geoms, rng)
         cam = np.array([0.0, 0.0, _NECK_PIVOT_Z]) + _HEAD_CAM_OFFSET
         d = center - cam
         home = {"neck_pitch": float(np.arctan2(-d[2], np.hypot(d[0], d[1]))),
@@ -215,14 +219,17 @@ class Simulator:
         return self.scene
 
     def scene_table(self, group: int, arrangement: str = "A", objects: Sequence[str] | None = None,
-                    seed: int = 0) -> SceneInfo:
+                    seed: int = 0, shift: Sequence[str] | None = None) -> SceneInfo:
         """Objects of test group ``group`` (or the names in ``objects``) on the table, arranged ``arrangement``.
 
         Arrangements A and B differ in positions and headings; the head looks down at the table
-        (neck pitch :data:`TABLE_NECK_PITCH`), the chest camera sees it too.
+        (neck pitch :data:`TABLE_NECK_PITCH`), the chest camera sees it too. ``shift`` names the factors of
+        :mod:`r1det.sim.shift` that are on (default ``config.table_shift``); each draws from its own random
+        stream of the scene, so turning one off leaves the others' draws as they were.
 
         Raises:
-            ValueError: bad group, arrangement or empty/duplicate object list; KeyError: unknown object.
+            ValueError: bad group, arrangement, shift factor or empty/duplicate object list; KeyError: unknown
+            object.
         """
         if arrangement not in ("A", "B"):
             raise ValueError(f"arrangement must be 'A' or 'B', got {arrangement!r}")
@@ -236,44 +243,40 @@ class Simulator:
                 raise ValueError(f"objects must be 1..10 distinct catalog names, got {names}")
             for n in names:
                 self.catalog.get(n)
-        rng = self._rng(seed, 2, zlib.crc32(",".join(names).encode()), ord(arrangement))
+        factors = check_factors(self.config.table_shift if shift is None else shift)
+        key = (seed, 2, zlib.crc32(",".join(names).encode()), ord(arrangement))
+        rng = self._rng(*key)
+        distractors = pick_distractors(self.catalog, names, self._rng(*key, 3)) if "clutter" in factors else []
+        on_table = names + distractors
         self._set_room("table")
-        self._show_only(names)
+        self._show_only(on_table)
         self._motion, self._held = None, None
         w = self._world
         for body in w.human_mocap.values():
             self.data.mocap_pos[body] = _PARK
-        layout = table_layout([w.geometry[n] for n in names], rng)
-        for n, (x, y, yaw) in zip(names, layout):
-            inst = self.catalog.get(n)
-            base = _R_FLAT_TABLE if inst.category in FLAT_CATEGORIES else np.eye(3)
-            mid = w.object_body[n]
-            self.data.mocap_pos[mid] = (x, y, TABLE_TOP_Z + w.geometry[n].half_extents[2] + 0.0005)
-            q = np.zeros(4)
-            mujoco.mju_mulQuat(q, _yaw_quat(yaw), _mat2quat(base))
-            self.data.mocap_quat[mid] = q
-        home = {"neck_pitch": TABLE_NECK_PITCH}
+        placed = place_on_table(w, self.catalog, on_table, factors, rng, self._rng(*key, 4))
+        for n, p in placed.items():
+            self.data.mocap_pos[w.object_body[n]] = p.position
+            self.data.mocap_quat[w.object_body[n]] = p.quat
+        poses = {n: p.pose for n, p in placed.items()}
+        if "room" in factors:
+            # one room per table: arrangements A and B of a group are on the same table in the same room (as
+            # the paper's two sequences per group), so the room's stream leaves the arrangement out
+            self._room.apply(draw_room_look(self._rng(*key[:3], 5)))
+        else:
+            self._room.restore()
+        self._hide_boxes = frozenset(distractors)
+        self._scene_key = key
+        for fx in self._effects.values():
+            fx.reset()
+        pitch = neck_pitch_for(factors)
+        home = {"neck_pitch": TABLE_NECK_PITCH if pitch is None else pitch}
         self.scene = SceneInfo(kind="table", objects=names, group=None if objects is not None else int(group),
-                               arrangement=arrangement, seed=seed, home=home)
-        self._last_call = ("table", group, arrangement, None if objects is None else list(objects), seed)
+                               arrangement=arrangement, seed=seed, home=home, shift=factors,
+                               distractors=distractors, poses=poses)
+        self._last_call = ("table", group, arrangement, None if objects is None else list(objects), seed, factors)
         self._start(home)
         return self.scene
-
-    def _paint_human(self, rng: np.random.Generator) -> None:
-        """Random clothes, skin and hair colours for the person."""
-        skins = [(0.96, 0.80, 0.69), (0.87, 0.67, 0.52), (0.64, 0.45, 0.33), (0.42, 0.29, 0.2)]
-        shirt = rng.uniform(0.1, 0.9, 3)
-        trousers = rng.uniform(0.05, 0.4, 3)
-        skin = skins[int(rng.integers(0, len(skins)))]
-        hair = rng.uniform(0.05, 0.5) * np.array([1.0, 0.8, 0.6])
-        colours = {"human_torso": shirt, "human_arm_l": shirt, "human_upper_arm": shirt,
-                   "human_hips": trousers, "human_leg_r": trousers, "human_leg_l": trousers,
-                   "human_shoe_r": (0.1, 0.1, 0.1), "human_shoe_l": (0.1, 0.1, 0.1),
-                   "human_hair": hair}
-        for gid in self._world.human_geoms:
-            name = self.model.geom(gid).name
-            self.model.geom_rgba[gid, :3] = colours.get(name, skin)
-            self.model.geom_rgba[gid, 3] = 1.0
 
     def _start(self, home: Mapping[str, float]) -> None:
         self._t_scene = 0.0
@@ -289,20 +292,9 @@ class Simulator:
         pos, quat = self._motion.pose(self._t_scene)
         mid = w.object_body[self._held]
         d.mocap_pos[mid], d.mocap_quat[mid] = pos, quat
-        # the hand holds the object from behind and below, staying farther from the robot than it
-        r = np.zeros(9)
-        mujoco.mju_quat2Mat(r, quat)
-        half = np.abs(r.reshape(3, 3)) @ np.asarray(w.geometry[self._held].half_extents)
-        hand = pos + np.array([0.5 * half[0] + HAND_RADIUS_M + 0.004, 0.0, -0.35 * half[2]])
         dx = pos[0] - self._motion.center[0]
         base = self._human_base + np.array([0.6 * dx, 0.0, 0.0])  # the person leans with the object
-        tm = w.human_mocap
-        d.mocap_pos[tm["human_body"]] = base
-        d.mocap_quat[tm["human_body"]] = (1, 0, 0, 0)
-        arm = arm_ik(base + SHOULDER, hand)
-        d.mocap_pos[tm["human_upper_arm"]], d.mocap_quat[tm["human_upper_arm"]] = arm.upper
-        d.mocap_pos[tm["human_forearm"]], d.mocap_quat[tm["human_forearm"]] = arm.fore
-        d.mocap_pos[tm["human_hand"]] = arm.hand
+        pose_person(d, w.human_mocap, base, pos, quat, w.geometry[self._held].half_extents)
 
     # ------------------------------------------------------------------ time
     def step(self) -> None:
@@ -320,7 +312,7 @@ class Simulator:
         if call[0] == "handheld":
             self.scene_handheld(call[1], call[2], call[3])
         else:
-            self.scene_table(call[1], call[2], call[3], call[4])
+            self.scene_table(call[1], call[2], call[3], call[4], call[5])
 
     # ------------------------------------------------------------------ cameras
     def render(self, cameras: Sequence[str] = ("head",)) -> SimFrame:
@@ -336,10 +328,34 @@ class Simulator:
             rgb, depth, label = self._renderer.render(self.data, self._world.camera_id[name], self._option,
                                                       self._world.geom_instance)
             gt = boxes_from_labels(label, self._world.instance_names, self.config.min_visible_px)
+            if self._hide_boxes:
+                gt = [g for g in gt if g.label not in self._hide_boxes]
+            if self.scene.kind == "table" and "camera" in self.scene.shift:
+                rgb = self._camera_effects(name, rgb)
             cams[name] = CameraFrame(rgb=rgb, depth=depth, gt=gt)
         frame = SimFrame(seq=self._seq, stamp=float(self.data.time), cameras=cams, joints=self.joints())
         self._seq += 1
         return frame
+
+    def image_sweep(self, camera: str, exposure_s: float) -> tuple[float, float]:
+        """How far (pixels, image u right and v down) the image centre moves during ``exposure_s`` seconds at
+        the camera's present angular velocity: the motion blur of a render now.
+
+        Raises:
+            ValueError: for an unknown camera name.
+        """
+        fx, fy, _, _ = self.intrinsics(camera)
+        vel = np.zeros(6)  # [angular, linear] in the camera's frame (x right, y up, looking along -z)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_CAMERA, self._world.camera_id[camera],
+                                 vel, 1)
+        return float(fx * vel[1] * exposure_s), float(fy * vel[0] * exposure_s)
+
+    def _camera_effects(self, camera: str, rgb: np.ndarray) -> np.ndarray:
+        """``rgb`` as the camera factor's real camera would give it (blur of the camera's turn during the
+        exposure, auto-exposure, noise; :mod:`r1det.sim.camera_effects`), reproducible per scene and seq."""
+        fxs = self._effects[camera]
+        rng = self._rng(*self._scene_key, 6, self._seq, CAMERAS.index(camera))
+        return fxs.apply(rgb, self.image_sweep(camera, fxs.config.exposure_s), float(self.data.time), rng)
 
     def render_labels(self, camera: str = "head") -> np.ndarray:
         """Instance label image int32 [H, W] of ``camera``: index into ``catalog.instances`` or -1."""
