@@ -210,11 +210,12 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0
+        retrained: list[str] = []
         if samples:  # no annotation at all (e.g. nothing sure enough to self-label): the model stays
             t0 = time.perf_counter()
             prepared = detector.prepare_refinement(samples)
             t1 = time.perf_counter()
-            detector.refine_prepared(prepared)
+            retrained = [r.label for r in detector.refine_prepared(prepared)]
             extract_s, update_s = t1 - t0, time.perf_counter() - t1
         assert frames_a is not None
         after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
@@ -222,7 +223,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         map_a, ap_a = _voc(after_a, frames_a, names)
         map_b, ap_b = _voc(after_b, b.frames, names)
         row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": map_b, "ap_after_B": ap_b,
-                               "images": len(samples), "extract_s": extract_s, "update_s": update_s}
+                               "images": len(samples), "extract_s": extract_s, "update_s": update_s,
+                               "retrained": retrained}
         if variant == "weak" and examples is not None:
             examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),
                                      example(g, "B", b.frames, b.dets, after_b, names)) if e is not None]
