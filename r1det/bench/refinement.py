@@ -176,6 +176,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     from r1det.bench.detector_eval import predict_online
     from r1det.bench.refinement_figures import example
     from r1det.bench.refinement_loop import Wiring, explore, perturbed
+    from r1det.detection.online.dataset import PARTIAL_SOURCE
     from r1det.refinement.exploration import load_trajectory
     from r1det.refinement.selection import SelectorConfig
 
@@ -214,6 +215,10 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         if samples:  # no annotation at all (e.g. nothing sure enough to self-label): the model stays
             t0 = time.perf_counter()
             prepared = detector.prepare_refinement(samples)
+            if exp is not None:  # as the service does: a self-labelled frame's background is no negative
+                for frame, who in zip(prepared, exp.annotators()):  # of the classes it does not label
+                    if who == "self":
+                        frame.source = PARTIAL_SOURCE
             t1 = time.perf_counter()
             retrained = [r.label for r in detector.refine_prepared(prepared)]
             extract_s, update_s = t1 - t0, time.perf_counter() - t1

@@ -104,6 +104,10 @@ class Exploration:
         """The annotated frames as ``OnlineDetector.refine`` takes them."""
         return [(lab.image, list(zip(lab.labels, lab.boxes))) for lab in self.labelled.values()]
 
+    def annotators(self) -> list[str]:
+        """Who annotated each of :meth:`samples`, in the same order ("self", "tracker", "teacher")."""
+        return [lab.annotator for lab in self.labelled.values()]
+
     def by_annotator(self) -> dict[str, int]:
         out: dict[str, int] = {}
         for lab in self.labelled.values():

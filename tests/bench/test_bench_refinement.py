@@ -171,6 +171,8 @@ def test_an_exploration_answers_each_ask_by_tracker_or_teacher_and_pauses_for_th
     for lab in exp.labelled.values():
         assert lab.image.shape == (240, 320, 3) and len(lab.boxes) == len(lab.labels)
     assert len(exp.samples()) == len(exp.labelled)
+    assert exp.annotators() == [lab.annotator for lab in exp.labelled.values()]  # aligned with samples()
+    assert sum(who == "self" for who in exp.annotators()) == by.get("self", 0)
 
 
 def test_active_learning_alone_sends_every_ask_to_the_teacher_and_a_tour_only_scores(taught):
