@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -109,10 +110,8 @@ class Exploration:
         return [lab.annotator for lab in self.labelled.values()]
 
     def by_annotator(self) -> dict[str, int]:
-        out: dict[str, int] = {}
-        for lab in self.labelled.values():
-            out[lab.annotator] = out.get(lab.annotator, 0) + 1
-        return out
+        """Annotated frames per annotator, in order of first annotation."""
+        return dict(Counter(self.annotators()))
 
 
 def perturbed(trajectory: Trajectory, rng: np.random.Generator, degrees: float = 6.0,
