@@ -176,7 +176,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     from r1det.bench.detector_eval import predict_online
     from r1det.bench.refinement_figures import example
     from r1det.bench.refinement_loop import Wiring, explore, perturbed
-    from r1det.detection.online.dataset import PARTIAL_SOURCE
+    from r1det.detection.online.dataset import confirmed_self_labels
     from r1det.refinement.exploration import load_trajectory
     from r1det.refinement.selection import SelectorConfig
 
@@ -212,15 +212,18 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0
         retrained: list[str] = []
+        left_out: dict[str, int] = {}
         if samples:  # no annotation at all (e.g. nothing sure enough to self-label): the model stays
             t0 = time.perf_counter()
-            prepared = detector.prepare_refinement(samples)
-            if exp is not None:  # as the service does: a self-labelled frame's background is no negative
-                for frame, who in zip(prepared, exp.annotators()):  # of the classes it does not label
-                    if who == "self":
-                        frame.source = PARTIAL_SOURCE
+            # as the service does: a self-labelled frame is partial, and is kept for the classes that
+            # another annotation of the round names; self-supervision alone has no other annotation
+            partial = None if exp is None else [who == "self" for who in exp.annotators()]
+            prepared = detector.prepare_refinement(samples, partial)
             t1 = time.perf_counter()
-            retrained = [r.label for r in detector.refine_prepared(prepared)]
+            confirm = detector.config.confirm_self_labels and variant != "ssl_only"
+            if confirm:  # counted for the JSON; refine_prepared leaves them out
+                left_out = confirmed_self_labels(prepared)[1]
+            retrained = [r.label for r in detector.refine_prepared(prepared, confirm)]
             extract_s, update_s = t1 - t0, time.perf_counter() - t1
         assert frames_a is not None
         after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
@@ -229,7 +232,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         map_b, ap_b = _voc(after_b, b.frames, names)
         row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": map_b, "ap_after_B": ap_b,
                                "images": len(samples), "extract_s": extract_s, "update_s": update_s,
-                               "retrained": retrained}
+                               "retrained": retrained, "self_labels_left_out": left_out}
         if variant == "weak" and examples is not None:
             examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),
                                      example(g, "B", b.frames, b.dets, after_b, names)) if e is not None]

@@ -159,6 +159,8 @@ class OnlineDetectorConfig:
         nms_iou: per-class NMS IoU threshold.
         max_detections: detections kept per image after NMS, best first.
         refine_extra_batches: extra Minibootstrap batches when ``refine`` retrains a class.
+        confirm_self_labels: ``refine`` trains on a self-labelled (partial) frame's boxes only of classes a
+            full frame of the same update names (``dataset.confirmed_self_labels``); False: on all of them.
         extract_batch_size: images given to the extractor per call.
         storage_dtype: dtype of cached features ("float16" halves the dataset's memory; classifiers
             are always trained in float32).
@@ -172,6 +174,7 @@ class OnlineDetectorConfig:
     nms_iou: float = 0.3
     max_detections: int = 100
     refine_extra_batches: int = 5
+    confirm_self_labels: bool = True
     extract_batch_size: int = 8
     storage_dtype: str = "float16"
     score_dtype: str = "auto"
@@ -185,6 +188,8 @@ class OnlineDetectorConfig:
         if not isinstance(self.refine_extra_batches, int) or self.refine_extra_batches < 0:
             raise ValueError("refine_extra_batches is expected to be an integer >= 0, "
                              f"got {self.refine_extra_batches!r}")
+        if not isinstance(self.confirm_self_labels, bool):
+            raise ValueError(f"confirm_self_labels is expected to be true or false, got {self.confirm_self_labels!r}")
         _check_positive_int("extract_batch_size", self.extract_batch_size)
         if self.storage_dtype not in ("float16", "float32"):
             raise ValueError(f"storage_dtype is expected to be 'float16' or 'float32', got {self.storage_dtype!r}")

@@ -8,6 +8,8 @@ its box-regression samples (proposals with IoU >= 0.6 plus the GT itself).
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +18,7 @@ import torch
 from r1det.detection.online.box_refiner import match_regression_samples
 from r1det.detection.online.minibootstrap import negative_mask
 
-__all__ = ["Frame", "DetectionDataset", "PARTIAL_SOURCE"]
+__all__ = ["Frame", "DetectionDataset", "PARTIAL_SOURCE", "confirmed_self_labels"]
 
 #: ``Frame.source`` of a frame annotated only with what the detector itself was sure of (a self-label of the
 #: refinement). Such a frame says nothing about what it did not find: its background is a negative only for
@@ -82,6 +84,36 @@ class Frame:
         if not ok:
             raise ValueError(f"invalid frame in dataset: inconsistent shapes for feature dimension {feature_dim}")
         return frame
+
+
+def confirmed_self_labels(frames: Sequence[Frame]) -> tuple[list[Frame], dict[str, int]]:
+    """The frames of one refinement update with the self-labels no other annotation confirms left out.
+
+    A partial frame (:data:`PARTIAL_SOURCE`) keeps only its boxes of classes that a full frame of the same
+    update (a human's or the tracker's answer) names; a partial frame left without a box is dropped (it
+    would add nothing: it gives no negatives of the classes it does not label). A self-label of a class
+    nobody named during the round is most likely a wrong one (a distractor, a look-alike, an object of
+    another table): on the shifted table, such self-labels made an update of a group of 4 objects retrain up
+    to 11 classes (docs/refinement.md). The frames given are not changed (new ones replace trimmed ones).
+
+    Returns:
+        (the frames kept, in order; boxes left out per class).
+    """
+    named = {name for f in frames if f.source != PARTIAL_SOURCE for name in f.gt_labels}
+    kept: list[Frame] = []
+    left_out: dict[str, int] = {}
+    for f in frames:
+        if f.source != PARTIAL_SOURCE or set(f.gt_labels) <= named:
+            kept.append(f)
+            continue
+        for name in f.gt_labels:
+            if name not in named:
+                left_out[name] = left_out.get(name, 0) + 1
+        keep = torch.tensor([name in named for name in f.gt_labels], dtype=torch.bool)
+        if bool(keep.any()):
+            kept.append(dataclasses.replace(f, gt_boxes=f.gt_boxes[keep], gt_features=f.gt_features[keep],
+                                            gt_labels=[name for name in f.gt_labels if name in named]))
+    return kept, left_out
 
 
 class DetectionDataset:

@@ -25,7 +25,7 @@ from torchvision.ops import batched_nms, box_iou
 from r1det.detection.offline.extractor_protocol import ProposalFeatures
 from r1det.detection.online.box_refiner import BoxRefiner
 from r1det.detection.online.config import OnlineDetectorConfig
-from r1det.detection.online.dataset import DetectionDataset, Frame
+from r1det.detection.online.dataset import PARTIAL_SOURCE, DetectionDataset, Frame, confirmed_self_labels
 from r1det.detection.online.falkon import Falkon, GaussianKernel
 from r1det.detection.online.minibootstrap import Minibootstrap
 from r1det.detection.online.stacked_scorer import StackedScorer
@@ -146,19 +146,28 @@ class OnlineDetector:
             self.forget(label, missing_ok=True)  # no half-trained class left behind
             raise
 
-    def refine(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]]) -> list[ClassReport]:
+    def refine(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]],
+               partial: Sequence[bool] | None = None) -> list[ClassReport]:
         """Append annotated frames ``(image, [(label, box [4]), ...])`` to the dataset and retrain
         only the classes they mention (a new label creates a class), with
         ``refine_extra_batches`` more Minibootstrap batches. A frame with no annotation adds negatives.
-        Equal to ``refine_prepared(prepare_refinement(samples))``.
+        ``partial`` marks self-labels (see ``prepare_refinement``).
+        Equal to ``refine_prepared(prepare_refinement(samples, partial))``.
         """
-        return self.refine_prepared(self.prepare_refinement(samples))
+        return self.refine_prepared(self.prepare_refinement(samples, partial))
 
-    def prepare_refinement(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]]) -> list[Frame]:
+    def prepare_refinement(self, samples: Sequence[tuple[np.ndarray, Sequence[tuple[str, Any]]]],
+                           partial: Sequence[bool] | None = None) -> list[Frame]:
         """The slow half of ``refine``: check and extract the annotated frames, without changing the
-        detector, so a caller can extract while annotations are still coming."""
+        detector, so a caller can extract while annotations are still coming.
+
+        ``partial[i]`` True: sample i holds only what the detector itself was sure of (a self-label), so its
+        background is no negative of the classes it does not label (``dataset.PARTIAL_SOURCE``).
+        """
         if len(samples) == 0:
             raise ValueError("refine: the sample list is empty; at least one (image, annotations) pair is expected")
+        if partial is not None and len(partial) != len(samples):
+            raise ValueError(f"refine: {len(partial)} partial flags for {len(samples)} samples")
         images, boxes, labels = [], [], []
         for i, (img, pairs) in enumerate(samples):
             images.append(_check_image(img, i))
@@ -168,13 +177,28 @@ class OnlineDetector:
                 raise ValueError(f"sample {i}: each annotation is expected to be (label, one box [4])")
             boxes.append(torch.cat(parsed) if parsed else torch.zeros(0, 4))
             labels.append(names)
-        return self._make_frames(images, boxes, labels, "refine")
+        frames = self._make_frames(images, boxes, labels, "refine")
+        for frame, is_partial in zip(frames, partial or ()):
+            if is_partial:
+                frame.source = PARTIAL_SOURCE
+        return frames
 
-    def refine_prepared(self, frames: Sequence[Frame]) -> list[ClassReport]:
-        """The fast half of ``refine``: add frames from ``prepare_refinement`` and retrain the classes they mention."""
+    def refine_prepared(self, frames: Sequence[Frame], confirm_self_labels: bool | None = None) -> list[ClassReport]:
+        """The fast half of ``refine``: add frames from ``prepare_refinement`` and retrain the classes they mention.
+
+        With ``confirm_self_labels`` (None: the config's), the boxes of self-labelled frames are kept only for
+        classes the update's other frames name (``dataset.confirmed_self_labels``).
+        """
         if len(frames) == 0:
             raise ValueError("refine: the sample list is empty; at least one (image, annotations) pair is expected")
-        self.dataset.add(list(frames))
+        frames = list(frames)
+        if self.config.confirm_self_labels if confirm_self_labels is None else confirm_self_labels:
+            frames, left_out = confirmed_self_labels(frames)
+            if left_out:
+                _LOG.info("refine: self-labelled boxes of classes no other annotation names, left out: %s", left_out)
+            if not frames:
+                return []
+        self.dataset.add(frames)
         touched = list(dict.fromkeys(name for f in frames for name in f.gt_labels))
         n_batches = self.config.minibootstrap.n_batches + self.config.refine_extra_batches
         return [self._train_class(name, n_batches) for name in touched]

@@ -13,7 +13,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from r1det.detection.online.dataset import PARTIAL_SOURCE, Frame
+from r1det.detection.online.dataset import Frame
 from r1det.detection.online.detector import OnlineDetector
 from r1det.detection.service.commands import valid_label
 from r1det.detection.service.journal import AnnotationJournal
@@ -149,26 +149,20 @@ class RefinementSession:
         """
         step = detector.config.extract_batch_size
         with self._lock:
-            todo = [(seq, s) for seq, s in self._samples.items() if seq not in self._prepared][:step]
+            todo = [(seq, s, self._annotator[seq] == "self") for seq, s in self._samples.items()
+                    if seq not in self._prepared][:step]
         if len(todo) < step:
             return False
         try:
             with det_lock:
-                frames = detector.prepare_refinement([s for _, s in todo])
+                frames = detector.prepare_refinement([s for _, s, _ in todo], partial=[p for _, _, p in todo])
         except ValueError:
             return False
         with self._lock:
-            for (seq, sample), frame in zip(todo, frames):
+            for (seq, sample, _), frame in zip(todo, frames):
                 if self._samples.get(seq) is sample:  # not annotated again meanwhile
-                    self._prepared[seq] = self._mark(seq, frame)
+                    self._prepared[seq] = frame
         return True
-
-    def _mark(self, seq: int, frame: Frame) -> Frame:
-        """Under the lock: a self-labelled frame is partial (see ``PARTIAL_SOURCE``): its background is no
-        negative of the classes it does not label."""
-        if self._annotator.get(seq) == "self":
-            frame.source = PARTIAL_SOURCE
-        return frame
 
     def frames(self, detector: OnlineDetector) -> list[Frame]:
         """Every annotated frame, extracted (what is left is extracted now; the caller holds the detector
@@ -176,11 +170,10 @@ class RefinementSession:
         with self._lock:
             samples = list(self._samples.items())
             prepared = dict(self._prepared)
-        rest = [(seq, s) for seq, s in samples if seq not in prepared]
+            rest = [(seq, s, self._annotator[seq] == "self") for seq, s in samples if seq not in prepared]
         if rest:
-            extracted = detector.prepare_refinement([s for _, s in rest])
-            with self._lock:
-                prepared.update((seq, self._mark(seq, f)) for (seq, _), f in zip(rest, extracted))
+            extracted = detector.prepare_refinement([s for _, s, _ in rest], partial=[p for _, _, p in rest])
+            prepared.update((seq, f) for (seq, _, _), f in zip(rest, extracted))
         return [prepared[seq] for seq, _ in samples]
 
     def status(self) -> dict[str, int]:

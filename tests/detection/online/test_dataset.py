@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from r1det.detection.online.dataset import PARTIAL_SOURCE, DetectionDataset, Frame
+from r1det.detection.online.dataset import PARTIAL_SOURCE, DetectionDataset, Frame, confirmed_self_labels
 
 D = 3
 
@@ -69,6 +69,25 @@ def test_a_self_labelled_frame_gives_negatives_only_to_the_classes_it_labels(dat
     assert {400, 402} <= ids(dataset.sample_negatives("b", 1000, 0.3, gen))  # b's background on it: negatives
     assert 401 not in ids(dataset.sample_negatives("b", 1000, 0.3, gen))
     assert dataset.positives("b").shape == (3, D)
+
+
+def test_self_labels_are_kept_only_for_classes_another_annotation_of_the_update_names():
+    human = frame([A, [30, 30, 40, 40]], [A], ["a"], "refine", 0)
+    both = frame([A, [30, 30, 40, 40]], [A, [30, 30, 40, 40]], ["a", "zz"], PARTIAL_SOURCE, 10)
+    only_wrong = frame([A], [A], ["zz"], PARTIAL_SOURCE, 20)
+    confirmed = frame([A], [A], ["a"], PARTIAL_SOURCE, 30)
+    kept, left_out = confirmed_self_labels([human, both, only_wrong, confirmed])
+    assert left_out == {"zz": 2}
+    assert [f.gt_labels for f in kept] == [["a"], ["a"], ["a"]]  # the frame naming only "zz" is dropped
+    assert kept[0] is human and kept[2] is confirmed  # untouched frames are not copied
+    trimmed = kept[1]
+    assert trimmed.source == PARTIAL_SOURCE and torch.equal(trimmed.gt_boxes, torch.tensor([A]))
+    assert trimmed.gt_features.shape == (1, D) and trimmed.gt_features[0, 1] == 0  # the row of "a"
+    assert torch.equal(trimmed.features, both.features)  # its proposals stay: negatives of "a"
+    assert both.gt_labels == ["a", "zz"]  # the frames given are not changed
+    # a full frame naming a class confirms it, even a human's frame without the class's box elsewhere
+    assert confirmed_self_labels([only_wrong, frame([A], [A], ["zz"], "refine", 40)])[1] == {}
+    assert confirmed_self_labels([only_wrong]) == ([], {"zz": 1})  # self-labels alone: nothing confirmed
 
 
 def test_regression_samples_include_gt(dataset):

@@ -149,6 +149,28 @@ def test_refine_retrains_only_touched_classes_without_re_extracting(detector):
     assert top is not None and box_iou(top[1][None], torch.tensor(boxes["green"])[None])[0, 0] > 0.5
 
 
+def test_refine_trains_self_labels_only_of_classes_another_annotation_names(detector):
+    rng = np.random.default_rng(12)
+    samples, partial = [], []
+    for k in range(6):
+        img, boxes = draw("green", rng, others=("red",))
+        if k < 2:  # the teacher names green
+            samples.append((img, [("green", boxes["green"])]))
+        else:  # self-labels: green right, and a sure but wrong "yellow" on the red object
+            samples.append((img, [("green", boxes["green"]), ("yellow", boxes["red"])]))
+        partial.append(k >= 2)
+    frames = detector.prepare_refinement(samples, partial)
+    assert [f.source for f in frames] == ["refine"] * 2 + ["refine:self"] * 4
+    with pytest.raises(ValueError, match="partial flags"):
+        detector.prepare_refinement(samples, partial[:3])
+    reports = detector.refine_prepared(frames)
+    assert [r.label for r in reports] == ["green"] and reports[0].n_positives == 6
+    assert "yellow" not in detector.classes and "yellow" not in detector.dataset.labels()
+    assert all(f.gt_labels == ["green", "yellow"] for f in frames[2:])  # the caller's frames unchanged
+    assert [r.label for r in detector.refine_prepared(frames[2:], confirm_self_labels=False)] == ["green", "yellow"]
+    assert "yellow" in detector.classes  # without the rule, as self-supervision alone trains
+
+
 def test_save_and_load_model_and_dataset(detector, extractor, tmp_path):
     img = draw("red", np.random.default_rng(5))[0]
     before = detector.predict(img)
