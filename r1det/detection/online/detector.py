@@ -27,6 +27,7 @@ from r1det.detection.online.box_refiner import BoxRefiner
 from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.online.dataset import PARTIAL_SOURCE, DetectionDataset, Frame, confirmed_self_labels
 from r1det.detection.online.falkon import Falkon, GaussianKernel
+from r1det.detection.online.inputs import check_image, check_label, parse_boxes
 from r1det.detection.online.minibootstrap import Minibootstrap
 from r1det.detection.online.stacked_scorer import StackedScorer
 from r1det.detection.precision import resolve_dtype
@@ -124,16 +125,16 @@ class OnlineDetector:
     def prepare(self, label: str, frames_with_boxes: Sequence[tuple[np.ndarray, Any]]) -> list[Frame]:
         """The slow half of ``train``: check and extract the frames (proposals and features), without
         changing the detector, so a caller can extract while frames are still being collected."""
-        label = _check_label(label)
+        label = check_label(label)
         if len(frames_with_boxes) == 0:
             raise ValueError(f"train {label!r}: the frame list is empty; at least one (image, box) pair is expected")
-        images = [_check_image(img, i) for i, (img, _) in enumerate(frames_with_boxes)]
-        boxes = [_parse_boxes(b, f"frame {i}") for i, (_, b) in enumerate(frames_with_boxes)]
+        images = [check_image(img, i) for i, (img, _) in enumerate(frames_with_boxes)]
+        boxes = [parse_boxes(b, f"frame {i}") for i, (_, b) in enumerate(frames_with_boxes)]
         return self._make_frames(images, boxes, [[label] * b.shape[0] for b in boxes], f"train:{label}")
 
     def train_prepared(self, label: str, frames: Sequence[Frame]) -> ClassReport:
         """The fast half of ``train``: replace the class ``label`` with one trained on frames from ``prepare``."""
-        label = _check_label(label)
+        label = check_label(label)
         if sum(len(f.gt_labels) for f in frames) == 0:
             raise ValueError(f"train {label!r}: no boxes in any frame; at least one box is expected")
         if any(f.gt_labels and set(f.gt_labels) != {label} for f in frames):
@@ -170,9 +171,9 @@ class OnlineDetector:
             raise ValueError(f"refine: {len(partial)} partial flags for {len(samples)} samples")
         images, boxes, labels = [], [], []
         for i, (img, pairs) in enumerate(samples):
-            images.append(_check_image(img, i))
-            names = [_check_label(name) for name, _ in pairs]
-            parsed = [_parse_boxes(box, f"sample {i}") for _, box in pairs]
+            images.append(check_image(img, i))
+            names = [check_label(name) for name, _ in pairs]
+            parsed = [parse_boxes(box, f"sample {i}") for _, box in pairs]
             if any(p.shape[0] != 1 for p in parsed):
                 raise ValueError(f"sample {i}: each annotation is expected to be (label, one box [4])")
             boxes.append(torch.cat(parsed) if parsed else torch.zeros(0, 4))
@@ -205,7 +206,7 @@ class OnlineDetector:
 
     def retrain(self, labels: Iterable[str] | None = None) -> list[ClassReport]:
         """Retrain classes from the stored dataset (all labels in it when None), e.g. after ``load_dataset``."""
-        names = self.dataset.labels() if labels is None else [_check_label(n) for n in labels]
+        names = self.dataset.labels() if labels is None else [check_label(n) for n in labels]
         for name in names:
             if name not in self.dataset.labels():
                 raise ValueError(f"unknown class {name!r}: the dataset has no box of it "
@@ -302,7 +303,7 @@ class OnlineDetector:
     # -- inference -------------------------------------------------------------------------------------
     def predict(self, image: np.ndarray) -> DetectionResult:
         """Detect the known classes in one image uint8 [H, W, 3]."""
-        image = _check_image(image, 0)
+        image = check_image(image, 0)
         if not self._classifiers:
             return DetectionResult.empty()
         proposals, feats = self._extract([image], "test")[0]
@@ -408,34 +409,3 @@ def _prepend_nearest_proposal_features(
         nearest = box_iou(gt.float(), props.float()).argmax(dim=1)  # [G]
         result.append((torch.cat([gt.float(), props.float()]), torch.cat([feats[nearest], feats])))
     return result
-
-
-def _check_label(label: object) -> str:
-    if not isinstance(label, str) or not label.strip():
-        raise ValueError(f"a class label is expected to be a non-empty string, got {label!r}")
-    return label
-
-
-def _check_image(image: object, index: int) -> np.ndarray:
-    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(
-            f"image {index} is expected to be a uint8 numpy array [H, W, 3], got "
-            f"{getattr(image, 'dtype', type(image).__name__)} {getattr(image, 'shape', '')}"
-        )
-    return image
-
-
-def _parse_boxes(boxes: object, where: str) -> torch.Tensor:
-    """A box [4] or boxes [G, 4] (lists, numpy or torch) -> float32 Tensor[G, 4], validated."""
-    try:
-        t = torch.as_tensor(np.asarray(boxes.detach().cpu() if isinstance(boxes, torch.Tensor) else boxes,
-                                       dtype=np.float32))
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: boxes are expected to be numbers [4] or [G, 4], got {boxes!r}") from exc
-    if t.ndim == 1 and t.numel() in (0, 4):
-        t = t.reshape(-1, 4)
-    if t.ndim != 2 or t.shape[1] != 4:
-        raise ValueError(f"{where}: boxes are expected as [4] or [G, 4] (x1, y1, x2, y2), got shape {tuple(t.shape)}")
-    if not bool(torch.isfinite(t).all()) or bool(((t[:, 2] <= t[:, 0]) | (t[:, 3] <= t[:, 1])).any()):
-        raise ValueError(f"{where}: boxes are expected to be finite with x2 > x1 and y2 > y1, got {t.tolist()}")
-    return t
