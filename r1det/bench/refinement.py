@@ -220,10 +220,10 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
             partial = None if exp is None else [who == "self" for who in exp.annotators()]
             prepared = detector.prepare_refinement(samples, partial)
             t1 = time.perf_counter()
-            confirm = detector.config.confirm_self_labels and variant != "ssl_only"
-            if confirm:  # counted for the JSON; refine_prepared leaves them out
-                left_out = confirmed_self_labels(prepared)[1]
-            retrained = [r.label for r in detector.refine_prepared(prepared, confirm)]
+            if detector.config.confirm_self_labels and variant != "ssl_only":  # as refine_prepared would, counted
+                prepared, left_out = confirmed_self_labels(prepared)
+            retrained = [r.label for r in detector.refine_prepared(prepared, confirm_self_labels=False)] \
+                if prepared else []
             extract_s, update_s = t1 - t0, time.perf_counter() - t1
         assert frames_a is not None
         after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
