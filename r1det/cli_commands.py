@@ -38,7 +38,7 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
                                  "the whole application streaming for minutes: memory, frames/s, latency"),
     ("bench", "selector"): Delegated("r1det.bench.selector:main",
                                      "the detector's table-top score distribution, for the selector's thresholds"),
-    ("bench", "refinement"): Delegated("r1det.bench.refinement:main",
+    ("bench", "refinement"): Delegated("r1det.bench.refinement_cli:main",
                                        "the paper's experiment: Tables I-III on the simulated table, with baselines"),
     ("bench", "shift"): Delegated("r1det.bench.shift:main",
                                   "before-refinement table-top mAP with each factor of the table's shift off"),

@@ -20,13 +20,12 @@ Per seed (the catalog's and the scenes'):
 
 A group is scored on its own objects (VOC07 mAP at IoU 0.5; detections of other groups' objects are left
 out; distractors have no box, so a detection on one is a false positive). Writes JSON, prints the tables
-and with ``--report`` writes the markdown report and its PNG figures.
+and with ``--report`` writes the markdown report and its PNG figures (the command line:
+:mod:`r1det.bench.refinement_cli`).
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import platform
 import sys
@@ -38,10 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from r1det.config import build_config, parse_overrides
 from r1det.refinement.tracking import TrackerConfig
 
-__all__ = ["RefinementBenchConfig", "VARIANTS", "run", "main"]
+__all__ = ["RefinementBenchConfig", "VARIANTS", "run", "summarise"]
 
 #: The paper's numbers (Tables I-III), per group 1-5 and the mean (percent).
 PAPER: dict[str, list[float]] = {
@@ -255,32 +253,64 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     return out
 
 
-def run(cfg: RefinementBenchConfig, weights: Path, examples: list | None = None) -> dict[str, Any]:
-    """Run the protocol; returns the JSON dictionary. With ``examples`` (a list), the first seed's example
-    frames (:class:`r1det.bench.refinement_figures.Example`) are appended to it."""
+def _seed(cfg: RefinementBenchConfig, extractor, seed: int, examples: list | None) -> dict[str, Any]:
+    """One seed's supervised phase and groups (the JSON's ``seeds[seed]``)."""
+    from r1det.detection.online.detector import OnlineDetector
+    from r1det.sim import SimConfig, Simulator
+
+    print(f"seed {seed}: supervised phase on the 21 test objects", file=sys.stderr)
+    with Simulator(SimConfig(width=320, height=240, seed=seed, catalog_seed=seed)) as sim, \
+            tempfile.TemporaryDirectory(prefix="r1det-bench-refinement-") as tmp:
+        detector = OnlineDetector(extractor)
+        supervised = _supervised(sim, detector, cfg)
+        snap = _Snapshot(detector, Path(tmp))
+        groups = {str(g): _group(sim, detector, snap, g, cfg, seed, examples) for g in cfg.groups}
+    return {"supervised": supervised, "groups": groups}
+
+
+def _seed_job(cfg: RefinementBenchConfig, weights: Path, seed: int, keep: bool) -> tuple[dict[str, Any], list]:
+    """:func:`_seed` in a worker process of ``--jobs`` (its own extractor and torch threads)."""
     import torch
 
     from r1det.detection.offline.extractor import FeatureExtractor
-    from r1det.detection.online.detector import OnlineDetector
-    from r1det.sim import SimConfig, Simulator
+
+    torch.set_num_threads(cfg.threads)
+    examples: list = []
+    return _seed(cfg, FeatureExtractor.from_weights(weights), seed, examples if keep else None), examples
+
+
+def run(cfg: RefinementBenchConfig, weights: Path, examples: list | None = None, jobs: int = 1) -> dict[str, Any]:
+    """Run the protocol; returns the JSON dictionary. With ``examples`` (a list), the first seed's example
+    frames (:class:`r1det.bench.refinement_figures.Example`) are appended to it. With ``jobs`` > 1 the seeds
+    run in that many worker processes at once (spawned, each with ``cfg.threads`` torch threads): the
+    results are the same as one after the other, the seconds are not comparable with a quiet run's."""
+    import torch
 
     t_start = time.perf_counter()
     torch.set_num_threads(cfg.threads)
     load_before = os.getloadavg()
-    extractor = FeatureExtractor.from_weights(weights)
     seeds: dict[str, Any] = {}
-    for seed in cfg.seeds:
-        print(f"seed {seed}: supervised phase on the 21 test objects", file=sys.stderr)
-        with Simulator(SimConfig(width=320, height=240, seed=seed, catalog_seed=seed)) as sim, \
-                tempfile.TemporaryDirectory(prefix="r1det-bench-refinement-") as tmp:
-            detector = OnlineDetector(extractor)
-            supervised = _supervised(sim, detector, cfg)
-            snap = _Snapshot(detector, Path(tmp))
-            keep = examples if seed == cfg.seeds[0] else None
-            groups = {str(g): _group(sim, detector, snap, g, cfg, seed, keep) for g in cfg.groups}
-        seeds[str(seed)] = {"supervised": supervised, "groups": groups}
+    first = cfg.seeds[0]
+    if jobs > 1 and len(cfg.seeds) > 1:
+        # spawned, not forked: a worker starts clean (MuJoCo's EGL context, torch's thread pool)
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(jobs, len(cfg.seeds)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {s: pool.submit(_seed_job, cfg, weights, s, s == first and examples is not None)
+                       for s in cfg.seeds}
+            for s, fut in futures.items():
+                seeds[str(s)], kept = fut.result()
+                if examples is not None:
+                    examples += kept
+    else:
+        from r1det.detection.offline.extractor import FeatureExtractor
+
+        extractor = FeatureExtractor.from_weights(weights)
+        for seed in cfg.seeds:
+            seeds[str(seed)] = _seed(cfg, extractor, seed, examples if seed == first else None)
     return {"benchmark": "refinement", "config": dataclasses.asdict(cfg), "weights": str(weights),
-            "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+            "machine": {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(), "jobs": jobs,
                         "load_average_before": list(load_before), "load_average_after": list(os.getloadavg()),
                         "python": platform.python_version(), "torch": torch.__version__},
             "seeds": seeds, "summary": summarise(seeds, cfg), "total_s": time.perf_counter() - t_start}
@@ -308,112 +338,3 @@ def summarise(seeds: dict[str, Any], cfg: RefinementBenchConfig) -> dict[str, An
                      "pseudo_map"]
         out[v] = {k: stat(_values(seeds, k, v)) for k in keys}
     return out
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="r1det bench refinement", description=(__doc__ or "").split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--quick", action="store_true",
-                   help="one seed, 40 frames per object, the system and full supervision")
-    p.add_argument("--seeds", default=None, help="comma-separated seeds (default 0,1,2; --quick: 0)")
-    p.add_argument("--groups", default=None, help="comma-separated test groups 0-4 (default all)")
-    p.add_argument("--train-frames", type=int, default=None, help="hand-held frames per object")
-    p.add_argument("--variants", default=None, help=f"comma-separated refinements among {','.join(VARIANTS)}")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
-    p.add_argument("--weights", type=Path, default=None, help="off-line stage weights (default: the shipped ones)")
-    p.add_argument("--tracker", action="append", default=[], metavar="KEY=VALUE",
-                   help="an annotation tracker setting (TrackerConfig), e.g. check_unseen=false; repeatable")
-    p.add_argument("--json", type=Path, default=Path("bench_refinement.json"), metavar="FILE",
-                   help="write the results here (default bench_refinement.json); the figures go next to it")
-    p.add_argument("--report", type=Path, default=None, metavar="FILE",
-                   help="write the markdown report here (e.g. docs/paper.md), its figures in img/ beside it")
-    p.add_argument("--live", action="store_true",
-                   help="Table I over the real processes and bus (the demo's manifest) instead of in one process")
-    p.add_argument("--against", type=Path, default=None, metavar="FILE",
-                   help="with --live: an in-process run's JSON to compare Table I with")
-    return p
-
-
-def _main_live(a: argparse.Namespace, cfg: RefinementBenchConfig) -> int:
-    from r1det.bench.refinement_live import agreement, run_live
-
-    t0 = time.perf_counter()
-    live = run_live(cfg.seeds, cfg.groups)
-    result: dict[str, Any] = {"benchmark": "refinement --live", "config": dataclasses.asdict(cfg), "seeds": live,
-                              "total_s": time.perf_counter() - t0}
-    if a.against is not None:
-        result["agreement"] = rows = agreement(live, json.loads(a.against.read_text())["seeds"])
-        print("| seed | group | before live / in-process | after live / in-process |\n|---|---|---|---|")
-        for r in rows:
-            print(f"| {r['seed']} | {int(r['group']) + 1} | "
-                  f"{r['before_live']:.3f} / {r['before']:.3f} | {r['after_live']:.3f} / {r['after']:.3f} |")
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.json.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2, default=str))
-    os.replace(tmp, a.json)
-    print(f"r1det bench refinement --live: seeds {cfg.seeds}, groups {cfg.groups}; {result['total_s']:.0f} s; "
-          f"JSON {a.json}")
-    return 0
-
-
-def _ints(text: str, what: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise ValueError(f"--{what} expects comma-separated integers, got {text!r}") from None
-
-
-def main(argv: list[str] | None = None) -> int:
-    from r1det.detection.offline.extractor import shipped_weights_path
-
-    p = _parser()
-    a = p.parse_args(argv)
-    try:
-        given: dict[str, Any] = {}
-        if a.seeds is not None:
-            given["seeds"] = _ints(a.seeds, "seeds")
-        if a.groups is not None:
-            given["groups"] = _ints(a.groups, "groups")
-        if a.variants is not None:
-            given["variants"] = tuple(v.strip() for v in a.variants.split(",") if v.strip())
-        for key in ("train_frames", "threads"):
-            if getattr(a, key) is not None:
-                given[key] = getattr(a, key)
-        if a.tracker:
-            given["tracker"] = build_config(TrackerConfig, parse_overrides(a.tracker))
-        cfg = RefinementBenchConfig.quick(**given) if a.quick else RefinementBenchConfig(**given)
-        weights = Path(a.weights) if a.weights is not None else shipped_weights_path()
-    except (ValueError, FileNotFoundError) as exc:
-        p.error(str(exc))
-    if not weights.is_file():
-        p.error(f"--weights {weights}: no such file")
-    if a.against is not None and not a.live:
-        p.error("--against compares a --live run with an in-process one; give --live too")
-    if a.live:
-        return _main_live(a, cfg)
-    from r1det.bench.refinement_figures import plot_examples, plot_groups, plot_manual
-    from r1det.bench.refinement_report import format_tables, write_report
-
-    examples: list = []
-    result = run(cfg, weights, examples)
-    # figures beside the JSON, or in the report's img/ folder
-    stem = (a.report.parent / "img" / a.report.stem) if a.report is not None else a.json.with_suffix("")
-    figures = {k: stem.parent / f"{stem.name}_{k}.png" for k in ("groups", "manual", "examples")}
-    result["figures"] = {k: str(v) for k, v in figures.items()}
-    plot_groups(result, figures["groups"])
-    plot_manual(result, figures["manual"])
-    plot_examples(examples, figures["examples"])
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.json.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, a.json)
-    print(f"r1det bench refinement{' --quick' if a.quick else ''}: seeds {cfg.seeds}, groups {cfg.groups}, "
-          f"{cfg.train_frames} hand-held frames per object; {result['total_s']:.0f} s")
-    print(format_tables(result))
-    if a.report is not None:
-        command = "r1det bench refinement " + " ".join(argv if argv is not None else sys.argv[1:])
-        write_report(result, a.report, command.strip(), figures)
-        print(f"report {a.report}")
-    print(f"JSON {a.json}; figures {', '.join(str(v) for v in figures.values())}")
-    sys.stdout.flush()
-    return 0

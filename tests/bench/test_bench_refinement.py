@@ -23,7 +23,7 @@ def test_settings_are_checked():
 
 
 def test_tracker_settings_come_from_the_command_line_and_bad_ones_are_refused(capsys):
-    from r1det.bench.refinement import main
+    from r1det.bench.refinement_cli import main
 
     for bad, why in ((["--tracker", "bogus=1"], "unknown settings ['bogus']"),
                      (["--tracker", "unseen_score=high"], "unseen_score"),
