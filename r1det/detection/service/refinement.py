@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -149,13 +150,12 @@ class RefinementSession:
         """
         step = detector.config.extract_batch_size
         with self._lock:
-            todo = [(seq, s, self._annotator[seq] == "self") for seq, s in self._samples.items()
-                    if seq not in self._prepared][:step]
+            todo = self._unprepared(self._samples.items())[:step]
         if len(todo) < step:
             return False
         try:
             with det_lock:
-                frames = detector.prepare_refinement([s for _, s, _ in todo], partial=[p for _, _, p in todo])
+                frames = self._extract(detector, todo)
         except ValueError:
             return False
         with self._lock:
@@ -170,11 +170,20 @@ class RefinementSession:
         with self._lock:
             samples = list(self._samples.items())
             prepared = dict(self._prepared)
-            rest = [(seq, s, self._annotator[seq] == "self") for seq, s in samples if seq not in prepared]
+            rest = self._unprepared(samples)
         if rest:
-            extracted = detector.prepare_refinement([s for _, s, _ in rest], partial=[p for _, _, p in rest])
-            prepared.update((seq, f) for (seq, _, _), f in zip(rest, extracted))
+            prepared.update((seq, f) for (seq, _, _), f in zip(rest, self._extract(detector, rest)))
         return [prepared[seq] for seq, _ in samples]
+
+    def _unprepared(self, items: Iterable[tuple[int, Sample]]) -> list[tuple[int, Sample, bool]]:
+        """(seq, sample, whether it is a self-label) of those of ``items`` not extracted yet; the caller holds
+        the lock."""
+        return [(seq, s, self._annotator[seq] == "self") for seq, s in items if seq not in self._prepared]
+
+    @staticmethod
+    def _extract(detector: OnlineDetector, todo: list[tuple[int, Sample, bool]]) -> list[Frame]:
+        """The frames of ``todo``'s samples, a self-label's marked partial (the self-label rule's input)."""
+        return detector.prepare_refinement([s for _, s, _ in todo], partial=[p for _, _, p in todo])
 
     def status(self) -> dict[str, int]:
         """Frames offered and annotated (the status's ``refine`` field, less the running total)."""
