@@ -10,7 +10,11 @@ import numpy as np
 
 from r1det.bench.refinement import GOALS, PAPER, VARIANT_TITLES
 
-__all__ = ["format_tables", "goal_rows", "write_report"]
+__all__ = ["NOTES", "format_tables", "goal_rows", "write_report"]
+
+#: The line after which a report's hand-written notes (what was measured about a missed goal) begin; they are
+#: carried over when the report is written again.
+NOTES = "<!-- notes: written by hand, kept when the report is written again -->"
 
 
 def format_tables(result: dict[str, Any]) -> str:
@@ -138,7 +142,8 @@ def pose_table(result: dict[str, Any]) -> str:
 
 def write_report(result: dict[str, Any], path: Path, command: str, figures: dict[str, Path]) -> None:
     """The markdown report at ``path`` (atomically): how it was made, the tables, the figures (linked
-    relative to ``path``) and the goals missed, by how much."""
+    relative to ``path``) and the goals missed, by how much; then the notes of the report already at ``path``
+    (what follows its :data:`NOTES` line), if it has any."""
     m = result["machine"]
     rel = {k: os.path.relpath(v, path.parent) for k, v in figures.items()}
     missed = [r for r in goal_rows(result) if not r["ok"]]
@@ -146,7 +151,10 @@ def write_report(result: dict[str, Any], path: Path, command: str, figures: dict
              "Made by", "", f"    {command}", "",
              f"on {m['cpu_count']} CPU cores, torch {m['torch']} ({m['torch_threads']} threads), "
              f"Python {m['python']}, load average {m['load_average_before'][0]:.1f} before and "
-             f"{m['load_average_after'][0]:.1f} after; {result['total_s'] / 60:.0f} min in all. "
+             f"{m['load_average_after'][0]:.1f} after; {result['total_s'] / 60:.0f} min in all"
+             + (f", {m['jobs']} seeds at once in as many processes (the same results as one after the other; "
+                "its seconds are a loaded machine's, for the speed goals see the quiet runs in "
+                "`docs/refinement.md`). " if m.get("jobs", 1) > 1 else ". ") +
              "Protocol: `r1det/bench/refinement.py`'s docstring; the table's shift: `docs/sim.md`.", "",
              format_tables(result), ""]
     if missed:
@@ -160,6 +168,9 @@ def write_report(result: dict[str, Any], path: Path, command: str, figures: dict
                           "paper's Fig. 4)"}
     for key, target in rel.items():
         lines += [f"![{titles.get(key, key)}]({target})", "", f"*{titles.get(key, key)}.*", ""]
+    old = path.read_text() if path.is_file() else ""
+    if NOTES in old:
+        lines += [NOTES + old.split(NOTES, 1)[1].rstrip("\n"), ""]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text("\n".join(lines))

@@ -80,7 +80,7 @@ def test_tables_put_the_papers_numbers_beside_ours_and_judge_the_goals():
 def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_much(tmp_path):
     from r1det.bench.detector_eval import Dets
     from r1det.bench.refinement_figures import Example, plot_examples, plot_groups, plot_manual
-    from r1det.bench.refinement_report import goal_rows, write_report
+    from r1det.bench.refinement_report import NOTES, goal_rows, write_report
 
     result = _result(groups=(0, 1))
     result["summary"]["weak"]["after_A"]["mean"] = 0.85  # 5 points short of 90
@@ -105,6 +105,25 @@ def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_muc
     assert "**Goals missed**: after_A by 5.0." in text and "| after_A | 88.9 | >= 90.0 | 85.0 | miss |" in text
     assert "| group | object | before | weak |" in text and "| 2 | mug_1 | 25.0 | 75.0 |" in text
     assert not list(tmp_path.glob("*.tmp")) and not list((tmp_path / "img").glob("*.tmp.png"))
+    assert "seeds at once" not in text and NOTES not in text
+
+
+def test_a_report_written_again_keeps_its_notes_and_says_when_seeds_ran_at_once(tmp_path):
+    from r1det.bench.refinement_report import NOTES, write_report
+
+    result = _result(groups=(0, 1))
+    result.update(machine={"cpu_count": 2, "torch": "x", "torch_threads": 1, "python": "3", "jobs": 3,
+                           "load_average_before": [1.0], "load_average_after": [3.0]}, total_s=600.0)
+    path = tmp_path / "paper.md"
+    path.write_text(f"# an older report\n\n| old table |\n\n{NOTES}\n\n## Why B is low\n\nwallet_11 turned over.\n")
+    write_report(result, path, "r1det bench refinement --jobs 3", {})
+    text = path.read_text()
+    assert "old table" not in text and "    r1det bench refinement --jobs 3" in text
+    assert text.count(NOTES) == 1 and text.rstrip().endswith("## Why B is low\n\nwallet_11 turned over.")
+    assert text.index("**Table I") < text.index(NOTES)
+    assert "3 seeds at once in as many processes" in text
+    write_report(result, path, "r1det bench refinement --jobs 3", {})
+    assert path.read_text() == text  # written again: the same page, the notes once
 
 
 def test_the_example_frame_is_the_busiest_and_shows_only_the_groups_objects():
