@@ -129,9 +129,12 @@ def plot_manual(result: dict[str, Any], path: Path) -> None:
     ax.scatter([PAPER_MEANS["manual_images"]], [PAPER_MEANS["after_B"]], marker="*", facecolors="none",
                edgecolors="k", s=90, zorder=3)
     ax.set_xscale("log")
-    data = {round(max(p[1], 0.5), 1) for p in points}
+    data: list[float] = []
+    for d in sorted({round(max(p[1], 0.5), 1) for p in points}):  # a point's own tick, unless one is close
+        if all(abs(np.log(d / k)) > 0.25 for k in data):           # (3.5 and 4, 187 and 201: the legend has both)
+            data.append(d)
     # the round ticks, but none that would print over a point's own (e.g. 3 beside 2.6)
-    ticks = sorted(data | {t for t in (1, 3, 10, 30, 100, 300) if all(abs(np.log(t / d)) > 0.4 for d in data)})
+    ticks = sorted(set(data) | {t for t in (1, 3, 10, 30, 100, 300) if all(abs(np.log(t / d)) > 0.4 for d in data)})
     ax.set_xticks(ticks, ["0" if t == 0.5 else f"{t:g}" for t in ticks])
     ax.set_xlabel("images annotated by the human, per group (mean)")
     ax.set_ylabel("mAP (%): arrangement A filled, B open")
