@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from typing import Any
 from r1det.bench import refinement as protocol
 from r1det.bench.refinement import VARIANTS, RefinementBenchConfig, run
 from r1det.config import build_config, parse_overrides
+from r1det.detection.serialization import atomic_write_bytes
 from r1det.refinement.tracking import TrackerConfig
 
 __all__ = ["main"]
@@ -58,10 +58,7 @@ def _main_live(a: argparse.Namespace, cfg: RefinementBenchConfig) -> int:
         for r in rows:
             print(f"| {r['seed']} | {int(r['group']) + 1} | "
                   f"{r['before_live']:.3f} / {r['before']:.3f} | {r['after_live']:.3f} / {r['after']:.3f} |")
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.json.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2, default=str))
-    os.replace(tmp, a.json)
+    atomic_write_bytes(a.json, json.dumps(result, indent=2, default=str).encode())
     print(f"r1det bench refinement --live: seeds {cfg.seeds}, groups {cfg.groups}; {result['total_s']:.0f} s; "
           f"JSON {a.json}")
     return 0
@@ -116,10 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     plot_groups(result, figures["groups"])
     plot_manual(result, figures["manual"])
     plot_examples(examples, figures["examples"])
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.json.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, a.json)
+    atomic_write_bytes(a.json, json.dumps(result, indent=2).encode())
     print(f"r1det bench refinement{' --quick' if a.quick else ''}: seeds {cfg.seeds}, groups {cfg.groups}, "
           f"{cfg.train_frames} hand-held frames per object; {result['total_s']:.0f} s")
     print(format_tables(result))

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from r1det.bench.refinement import GOALS, PAPER, VARIANT_TITLES
+from r1det.detection.serialization import atomic_write_bytes
 
 __all__ = ["NOTES", "format_tables", "goal_rows", "write_report"]
 
@@ -171,7 +172,4 @@ def write_report(result: dict[str, Any], path: Path, command: str, figures: dict
     old = path.read_text() if path.is_file() else ""
     if NOTES in old:
         lines += [NOTES + old.split(NOTES, 1)[1].rstrip("\n"), ""]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, path)
+    atomic_write_bytes(path, "\n".join(lines).encode())
