@@ -241,6 +241,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 manual_images=tea["images_annotated"], manual_boxes=tea["boxes_drawn"],
                 al_images=sel["asked"]["total"], al_boxes=exp.asked_boxes, ssl_images=sel["self_labelled"],
                 by=exp.by_annotator(), tracker_answers=trk["answered_by_tracker"],
+                handovers=trk["by_cause"], track_failures=trk["track_failures"],
                 tracker_map=_label_map(exp.labelled, by_seq, names, {"tracker"}),
                 pseudo_map=_label_map(exp.labelled, by_seq, names, {"self", "tracker", "teacher"}),
                 explore_sim_s=exp.sim_s, explore_wall_s=exp.wall_s, scored=exp.counts["scored"],

@@ -77,6 +77,14 @@ def test_tables_put_the_papers_numbers_beside_ours_and_judge_the_goals():
     assert set(VARIANTS) >= {"weak", "full"} and len(PAPER["after_A"]) == 5
 
 
+def test_the_tables_sum_the_trackers_hand_overs_by_cause_when_the_json_has_them():
+    result = _result()
+    assert "hand-overs" not in format_tables(result)  # a JSON from before the count
+    for g, n in zip(("0", "1"), (2, 5)):
+        result["seeds"]["0"]["groups"][g]["weak"]["handovers"] = {"no_tracks": 1, "track_failed": n, "unseen": 0}
+    assert "by cause (all seeds and groups): no_tracks 2, track_failed 7, unseen 0." in format_tables(result)
+
+
 def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_much(tmp_path):
     from r1det.bench.detector_eval import Dets
     from r1det.bench.refinement_figures import Example, plot_examples, plot_groups, plot_manual
