@@ -27,6 +27,7 @@ import argparse
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import platform
 import statistics
@@ -43,7 +44,7 @@ from tqdm import tqdm
 from r1det.bench.detector_baseline import BaselineConfig, finetune, last_miss, time_to_reach
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, TableSpec, handheld_frames, table_frames
-from r1det.bench.detector_eval import predict_online, score, top1_breakdown
+from r1det.bench.detector_eval import above, predict_online, score, top1_breakdown
 from r1det.bench.detector_report import TARGETS, format_table, plot_report, speedup_verdict, table_rows
 from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
 from r1det.detection.online.config import OnlineDetectorConfig
@@ -182,34 +183,28 @@ def learn_classes(cache: CachedExtractor, frames: BenchFrames, online_cfg: Onlin
     return detector, timing, extra
 
 
-#: Score threshold of the "all scores" diagnostic (finite, as OnlineDetectorConfig requires; FALKON scores
-#: are regression outputs near [-1, 1], so nothing is cut).
-ALL_SCORES = -1e9
-
-
 def score_online(detector: OnlineDetector, frames: BenchFrames, dets_incremental) -> dict[str, Any]:
-    """Hand-held and table-top mAP of the trained detector (predictions on cached test-mode features)."""
+    """Hand-held and table-top mAP of the trained detector (predictions on cached test-mode features).
+
+    Also a diagnostic: the same model with every detection ranked (no score cut, still <= max_detections per
+    image), as VOC mAP is usually computed; it shows how much recall the configured threshold costs. One
+    prediction serves both: the detections above the threshold are those of ``predict`` at it.
+    """
     names, table = frames.names, frames.table
-    dets_hand = predict_online(detector, frames.heldout, "eval hand-held")
+    threshold = detector.config.score_threshold
+    hand_ranked = predict_online(detector, frames.heldout, "eval hand-held", score_threshold=-math.inf)
+    table_ranked = predict_online(detector, table, "eval table-top", score_threshold=-math.inf)
+    dets_hand, dets_table = above(hand_ranked, threshold), above(table_ranked, threshold)
     hand = score(dets_hand, frames.heldout, names)
     hand_incr = score(dets_incremental, frames.heldout, names) if dets_incremental is not None else None
-    dets_table = predict_online(detector, table, "eval table-top")
 
     def table_score(pred) -> VocResult:
         idx = [i for i, f in enumerate(table) if pred(f)]
         return score([dets_table[i] for i in idx], [table[i] for i in idx], names, per_frame_gt_classes=True)
 
     table_all = table_score(lambda f: True)
-    # Diagnostic: the same model with every detection ranked (no score cut, still <= max_detections per
-    # image), as VOC mAP is usually computed; shows how much recall the configured threshold costs.
-    configured = detector.config
-    detector.config = dataclasses.replace(configured, score_threshold=ALL_SCORES)
-    try:
-        hand_all = score(predict_online(detector, frames.heldout, "eval hand-held, all scores"), frames.heldout, names)
-        table_all_scores = score(predict_online(detector, table, "eval table-top, all scores"), table, names,
-                                 per_frame_gt_classes=True)
-    finally:
-        detector.config = configured
+    hand_all = score(hand_ranked, frames.heldout, names)
+    table_all_scores = score(table_ranked, table, names, per_frame_gt_classes=True)
     return {
         "handheld_map": hand.map, "handheld_ap": _voc_dict(hand),
         "handheld_top1": top1_breakdown(dets_hand, frames.heldout),
@@ -220,7 +215,7 @@ def score_online(detector: OnlineDetector, frames: BenchFrames, dets_incremental
         "table_map_B": table_score(lambda f: f.source == "B").map,
         "table_map_per_group": {str(g): {a: table_score(lambda f, g=g, a=a: f.scene == g and f.source == a).map
                                          for a in ("A", "B")} for g in frames.groups},
-        "score_threshold": configured.score_threshold,
+        "score_threshold": threshold,
         "handheld_map_all_scores": hand_all.map, "table_map_all_scores": table_all_scores.map,
     }
 

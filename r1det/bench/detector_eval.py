@@ -15,18 +15,31 @@ from r1det.boxes import iou as box_iou
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult, evaluate_detections
 
-__all__ = ["Dets", "predict_online", "keep_labels", "score", "top1_breakdown"]
+__all__ = ["Dets", "above", "predict_online", "keep_labels", "score", "top1_breakdown"]
 
 #: Detections of one image: (boxes float32 [K, 4] xyxy pixels, scores float32 [K], K labels), best first.
 Dets = tuple[np.ndarray, np.ndarray, list[str]]
 
 
-def predict_online(detector, frames: Sequence[LabelledFrame], desc: str = "predict") -> list[Dets]:
-    """``OnlineDetector.predict`` on every frame (progress bar), as numpy."""
+def predict_online(detector, frames: Sequence[LabelledFrame], desc: str = "predict",
+                   score_threshold: float | None = None) -> list[Dets]:
+    """``OnlineDetector.predict`` on every frame (progress bar), as numpy; ``score_threshold`` replaces the
+    detector's (``-math.inf``: every detection, as VOC mAP ranks them)."""
     out: list[Dets] = []
     for f in tqdm(frames, desc=desc, unit="frame", mininterval=2, leave=False):
-        d = detector.predict(f.image)
+        d = detector.predict(f.image, score_threshold)
         out.append((d.boxes.numpy().reshape(-1, 4), d.scores.numpy().reshape(-1), list(d.labels)))
+    return out
+
+
+def above(dets: Sequence[Dets], threshold: float) -> list[Dets]:
+    """The detections scoring above ``threshold`` (order kept): ``predict`` at that threshold, from a
+    prediction at a lower one (``OnlineDetector.predict``)."""
+    out: list[Dets] = []
+    for boxes, scores, labels in dets:
+        keep = np.asarray(scores).reshape(-1) > threshold
+        out.append((np.asarray(boxes, np.float32).reshape(-1, 4)[keep], np.asarray(scores, np.float32)[keep],
+                    [lab for lab, k in zip(labels, keep) if k]))
     return out
 
 

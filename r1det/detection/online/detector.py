@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import logging
+import math
 import os
 import zlib
 from collections.abc import Iterable, Sequence
@@ -301,8 +302,13 @@ class OnlineDetector:
                            int(result.hard_negative_indices.numel()), result.n_batches, int(feats.shape[0]))
 
     # -- inference -------------------------------------------------------------------------------------
-    def predict(self, image: np.ndarray) -> DetectionResult:
-        """Detect the known classes in one image uint8 [H, W, 3]."""
+    def predict(self, image: np.ndarray, score_threshold: float | None = None) -> DetectionResult:
+        """Detect the known classes in one image uint8 [H, W, 3], best first. ``score_threshold`` replaces the
+        configured one for this call: ``-math.inf`` keeps every detection (at most ``max_detections``), as VOC
+        mAP ranks them. The detections above a threshold t are the same with any lower one (NMS only removes a
+        box for a higher-scoring one), so a caller may predict once with a low threshold and cut at t after."""
+        if math.isnan(threshold := self.config.score_threshold if score_threshold is None else float(score_threshold)):
+            raise ValueError("predict: score_threshold is NaN; a number (or -inf for every detection) is expected")
         image = check_image(image, 0)
         if not self._classifiers:
             return DetectionResult.empty()
@@ -312,7 +318,7 @@ class OnlineDetector:
         feats = self._normalise(feats.float(), inplace=False)  # the extractor may keep its output
         names = self.classes
         scores = self._stacked_scorer()(feats)  # [R, C]
-        rows, cols = torch.nonzero(scores > self.config.score_threshold, as_tuple=True)
+        rows, cols = torch.nonzero(scores > threshold, as_tuple=True)
         if rows.numel() == 0:
             return DetectionResult.empty()
         cand_scores = scores[rows, cols]

@@ -102,6 +102,20 @@ def test_max_detections_and_nms(extractor):
     assert 1 < len(d) < n_proposals
 
 
+def test_a_lower_threshold_for_one_call_adds_detections_below_and_keeps_those_above(detector):
+    img = draw("red", np.random.default_rng(3))[0]
+    operating = detector.predict(img)
+    ranked = detector.predict(img, score_threshold=-float("inf"))
+    assert len(ranked) > len(operating) and float(ranked.scores.min()) <= CONFIG.score_threshold
+    assert bool((ranked.scores[:-1] >= ranked.scores[1:]).all())  # best first
+    above = ranked.scores > CONFIG.score_threshold
+    assert torch.equal(ranked.boxes[above], operating.boxes) and torch.equal(ranked.scores[above], operating.scores)
+    assert [lab for lab, k in zip(ranked.labels, above.tolist()) if k] == operating.labels
+    assert len(detector.predict(img)) == len(operating)  # the configured threshold is kept
+    with pytest.raises(ValueError, match="NaN"):
+        detector.predict(img, score_threshold=float("nan"))
+
+
 def test_forget_and_replace(detector):
     img = draw("red", np.random.default_rng(21))[0]
     assert "red" in detector.predict(img).labels  # builds the stacked scorer over both classes
