@@ -19,13 +19,18 @@ Per seed (the catalog's and the scenes'):
    this project's defaults; full supervision of A's exploration frames with ground truth (the upper bound).
 
 A group is scored on its own objects (VOC07 mAP at IoU 0.5; detections of other groups' objects are left
-out; distractors have no box, so a detection on one is a false positive). Writes JSON, prints the tables
+out; distractors have no box, so a detection on one is a false positive). The mAP ranks every detection
+(at most 100 per frame after NMS), as the VOC devkit does with what a detector submits: a score cut costs
+recall, and under the 11-point AP a class whose recall stops short of 1 loses 1/11 at once. The mAP of the
+detections above the detector's threshold (what the robot shows and the selector sees) is kept beside it
+(``*_at_threshold``). Writes JSON, prints the tables
 and with ``--report`` writes the markdown report and its PNG figures (the command line:
 :mod:`r1det.bench.refinement_cli`).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import platform
 import sys
@@ -171,7 +176,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
            examples: list | None = None) -> dict[str, Any]:
     """One test group's tour of B, refinements on A and their scores; with ``examples`` (a list), the busiest
     frame of A and of B with the detections before and after the system's refinement is appended to it."""
-    from r1det.bench.detector_eval import predict_online
+    from r1det.bench.detector_eval import above, predict_online
     from r1det.bench.refinement_figures import example
     from r1det.bench.refinement_loop import Wiring, explore, perturbed
     from r1det.detection.online.dataset import confirmed_self_labels
@@ -179,13 +184,15 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
     from r1det.refinement.selection import SelectorConfig
 
     names = [i.name for i in sim.catalog.groups[g]]
+    threshold = detector.config.score_threshold
     traj = load_trajectory()
     tour = perturbed(traj, np.random.default_rng([seed, g, 31]), cfg.view_jitter_deg)
     snap.restore()
     b = explore(sim, detector, tour, g, "B", record_only=True, score_every=cfg.score_every, desc=f"group {g} tour B")
     before_b, ap_before_b = _voc(b.dets, b.frames, names)
     out: dict[str, Any] = {"objects": names, "frames_B": len(b.frames), "before_B": before_b,
-                           "ap_before_B": ap_before_b, "poses_B": _poses(sim, names)}
+                           "ap_before_B": ap_before_b, "poses_B": _poses(sim, names),
+                           "before_B_at_threshold": _map(above(b.dets, threshold), b.frames, names)}
     wirings = {"weak": (Wiring(), None), "paper_thresholds": (Wiring(), SelectorConfig(0.3, 0.4, 0.1)),
                "al_only": (Wiring(self_labels=False, asks="human"), None),
                "ssl_only": (Wiring(self_labels=True, asks="none"), None)}
@@ -205,7 +212,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 frames_a, dets_before = exp.frames, exp.dets
                 before_a, ap_before = _voc(dets_before, frames_a, names)
                 out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before,
-                           poses_A=_poses(sim, names))
+                           poses_A=_poses(sim, names),
+                           before_A_at_threshold=_map(above(dets_before, threshold), frames_a, names))
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0
@@ -224,16 +232,19 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 if prepared else []
             extract_s, update_s = t1 - t0, time.perf_counter() - t1
         assert frames_a is not None
-        after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A")
-        after_b = predict_online(detector, b.frames, f"group {g} {variant}: score B")
+        after_a = predict_online(detector, frames_a, f"group {g} {variant}: score A", score_threshold=-math.inf)
+        after_b = predict_online(detector, b.frames, f"group {g} {variant}: score B", score_threshold=-math.inf)
         map_a, ap_a = _voc(after_a, frames_a, names)
         map_b, ap_b = _voc(after_b, b.frames, names)
         row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": map_b, "ap_after_B": ap_b,
+                               "after_A_at_threshold": _map(above(after_a, threshold), frames_a, names),
+                               "after_B_at_threshold": _map(above(after_b, threshold), b.frames, names),
                                "images": len(samples), "extract_s": extract_s, "update_s": update_s,
                                "retrained": retrained, "self_labels_left_out": left_out}
         if variant == "weak" and examples is not None:
-            examples += [e for e in (example(g, "A", frames_a, dets_before, after_a, names),
-                                     example(g, "B", b.frames, b.dets, after_b, names)) if e is not None]
+            shown = lambda dets: above(dets, threshold)  # noqa: E731  (what the robot shows)
+            examples += [e for e in (example(g, "A", frames_a, shown(dets_before), shown(after_a), names),
+                                     example(g, "B", b.frames, shown(b.dets), shown(after_b), names)) if e is not None]
         if exp is not None:
             by_seq = dict(zip(exp.seqs, exp.frames))
             tea, sel, trk = exp.counts["teacher"], exp.counts["selector"], exp.counts["tracker"]
@@ -330,10 +341,14 @@ def summarise(seeds: dict[str, Any], cfg: RefinementBenchConfig) -> dict[str, An
         return {"mean": float(np.nanmean(a)), "seed_std": float(np.std(per_seed)),
                 "per_group": [float(v) for v in np.nanmean(a, axis=0)]}
 
-    out: dict[str, Any] = {"before_A": stat(_values(seeds, "before_A", None)),
-                           "before_B": stat(_values(seeds, "before_B", None))}
+    # a JSON from before the ranking (docs/paper.json) has the mAP at the threshold alone
+    ranked = all("before_A_at_threshold" in grp for sd in seeds.values() for grp in sd["groups"].values())
+    keys = ["before_A", "before_B"] + (["before_A_at_threshold", "before_B_at_threshold"] if ranked else [])
+    out: dict[str, Any] = {k: stat(_values(seeds, k, None)) for k in keys}
     for v in cfg.variants:
         keys = ["after_A", "after_B", "images", "extract_s", "update_s"]
+        if ranked:
+            keys += ["after_A_at_threshold", "after_B_at_threshold"]
         if v != "full":
             keys += ["manual_images", "manual_boxes", "al_images", "al_boxes", "ssl_images", "tracker_map",
                      "pseudo_map"]

@@ -90,16 +90,22 @@ def run_live(seeds: tuple[int, ...], groups: tuple[int, ...], learn_timeout: flo
 
 
 def agreement(live: dict[str, Any], in_process: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per seed and group: Table I live beside in-process (``run``'s "seeds"), and the differences."""
+    """Per seed and group: Table I live beside in-process (``run``'s "seeds"), and the differences.
+
+    The live detections come over the bus from the detector module, above its threshold: they are compared
+    with the in-process mAP at the threshold (``*_at_threshold``; a JSON from before the ranking has that
+    mAP alone, as ``before_A`` and ``after_A``)."""
     rows = []
     for seed, s in live.items():
         for g, r in s["groups"].items():
             ref = in_process.get(seed, {}).get("groups", {}).get(g)
             if ref is None or "error" in r:
                 continue
-            rows.append({"seed": seed, "group": g, "before_live": r["before_A"], "before": ref["before_A"],
-                         "after_live": r["after_A"], "after": ref["weak"]["after_A"],
-                         "d_before": r["before_A"] - ref["before_A"], "d_after": r["after_A"] - ref["weak"]["after_A"]})
+            before = ref.get("before_A_at_threshold", ref["before_A"])
+            after = ref["weak"].get("after_A_at_threshold", ref["weak"]["after_A"])
+            rows.append({"seed": seed, "group": g, "before_live": r["before_A"], "before": before,
+                         "after_live": r["after_A"], "after": after,
+                         "d_before": r["before_A"] - before, "d_after": r["after_A"] - after})
     return rows
 
 

@@ -23,6 +23,7 @@ frames of an exploration are the test set of the paper's Table I.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from r1det.bench.detector_eval import Dets
+from r1det.bench.detector_eval import Dets, above
 from r1det.bus.messages import Annotation, Detections, GroundTruth, Image
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.refinement.exploration import Explorer, Step, Trajectory
@@ -83,7 +84,8 @@ class Exploration:
     Attributes:
         frames: every scored frame with the ground truth of the scene's objects (``source`` = arrangement,
             ``scene`` = group), in order; seqs: their simulator seqs.
-        dets: the model's detections on each frame, as it scored them.
+        dets: the model's detections on each frame, every one ranked (no score cut: the selector saw those above
+            the detector's threshold, ``detector_eval.above``).
         labelled: annotated frames by seq (the last annotation of a frame wins: a human's answer after a
             tracker's is the one kept).
         asked_boxes: ground-truth boxes in the frames the selector asked about (the boxes a human would have
@@ -129,10 +131,11 @@ def perturbed(trajectory: Trajectory, rng: np.random.Generator, degrees: float =
     return dataclasses.replace(trajectory, steps=tuple(steps), source=f"{trajectory.source} (perturbed)")
 
 
-def _detections(result, seq: int, stamp: float, classes: list[str], width: int, height: int) -> Detections:
-    return Detections(seq=seq, stamp=stamp, image_seq=seq, boxes=result.boxes.numpy().astype(np.float32),
-                      scores=result.scores.numpy().astype(np.float32), labels=list(result.labels),
-                      classes=list(classes), width=width, height=height)
+def _detections(dets: Dets, seq: int, stamp: float, classes: list[str], width: int, height: int) -> Detections:
+    boxes, scores, labels = dets
+    return Detections(seq=seq, stamp=stamp, image_seq=seq, boxes=boxes.astype(np.float32),
+                      scores=scores.astype(np.float32), labels=list(labels), classes=list(classes), width=width,
+                      height=height)
 
 
 def explore(sim, detector, trajectory: Trajectory, group: int, arrangement: str, wiring: Wiring | None = None,
@@ -200,11 +203,14 @@ def explore(sim, detector, trajectory: Trajectory, group: int, arrangement: str,
         gt = [g for g in cam.gt if g.label in objects]
         boxes = np.array([g.box for g in gt], np.float32).reshape(-1, 4)
         labels = [g.label for g in gt]
-        result = detector.predict(cam.rgb)
+        # every detection is kept for the mAP (VOC ranks them all); the selector sees the operating threshold's
+        r = detector.predict(cam.rgb, score_threshold=-math.inf)
+        ranked = (r.boxes.numpy().reshape(-1, 4), r.scores.numpy().reshape(-1), list(r.labels))
+        result = above([ranked], detector.config.score_threshold)[0]
         explorer.on_scored()
         out.frames.append(LabelledFrame(cam.rgb, boxes, labels, arrangement, group))
         out.seqs.append(frame.seq)
-        out.dets.append((result.boxes.numpy().reshape(-1, 4), result.scores.numpy().reshape(-1), list(result.labels)))
+        out.dets.append(ranked)
         bar.update(1)
         if record_only:
             continue

@@ -60,6 +60,14 @@ def format_tables(result: dict[str, Any]) -> str:
         lines.append(f"| {VARIANT_TITLES[v]} | {pct(r['after_A']['mean'])} ± {pct(r['after_A']['seed_std'])} | "
                      f"{pct(r['after_B']['mean'])} ± {pct(r['after_B']['seed_std'])} | {r['images']['mean']:.1f} | "
                      f"{manual} |")
+    if "before_A_at_threshold" in s:
+        lines += ["", "**The same, counting only the detections above the detector's threshold** (what the robot "
+                  "shows and the selector sees; the tables above rank every detection, as VOC mAP does)", "",
+                  "| refinement | mAP A (%) | mAP B (%) |", "|---|---|---|",
+                  f"| {VARIANT_TITLES['none']} | {pct(s['before_A_at_threshold']['mean'])} | "
+                  f"{pct(s['before_B_at_threshold']['mean'])} |"]
+        lines += [f"| {VARIANT_TITLES[v]} | {pct(s[v]['after_A_at_threshold']['mean'])} | "
+                  f"{pct(s[v]['after_B_at_threshold']['mean'])} |" for v in cfg["variants"]]
     fits = [v for sd in result.get("seeds", {}).values() for v in sd["supervised"]["fit_s"].values()]
     lines += ["", "**Speed** (2 CPU cores; the service extracts features while frames arrive, so what is left after "
               "the last frame is the fit)", "", "| step | median | max | goal |", "|---|---|---|---|"]

@@ -77,6 +77,16 @@ def test_tables_put_the_papers_numbers_beside_ours_and_judge_the_goals():
     assert set(VARIANTS) >= {"weak", "full"} and len(PAPER["after_A"]) == 5
 
 
+def test_the_map_at_the_detectors_threshold_is_tabled_beside_the_ranked_one_when_the_json_has_it():
+    result = _result()
+    assert "above the detector's threshold" not in format_tables(result)  # a JSON from before the ranking
+    s = result["summary"]
+    s["before_A_at_threshold"], s["before_B_at_threshold"] = {"mean": 0.41}, {"mean": 0.32}
+    s["weak"]["after_A_at_threshold"], s["weak"]["after_B_at_threshold"] = {"mean": 0.85}, {"mean": 0.7}
+    text = format_tables(result)
+    assert "| no refinement | 41.0 | 32.0 |" in text and "| weak supervision (this system) | 85.0 | 70.0 |" in text
+
+
 def test_the_tables_sum_the_trackers_hand_overs_by_cause_when_the_json_has_them():
     result = _result()
     assert "hand-overs" not in format_tables(result)  # a JSON from before the count
@@ -227,6 +237,11 @@ def test_the_live_run_gets_the_demo_manifest_with_the_seed_and_compares_table_on
     ref = {"0": {"groups": {"1": {"before_A": 0.5, "weak": {"after_A": 0.9}}}}}
     [row] = agreement(live, ref)
     assert row["group"] == "1" and row["d_before"] == pytest.approx(-0.1) and row["d_after"] == pytest.approx(-0.05)
+    # the bus carries the detections above the threshold: a ranked in-process run is compared at it
+    ref["0"]["groups"]["1"].update(before_A=0.6, before_A_at_threshold=0.45)
+    ref["0"]["groups"]["1"]["weak"].update(after_A=0.95, after_A_at_threshold=0.8)
+    [row] = agreement(live, ref)
+    assert row["before"] == 0.45 and row["d_after"] == pytest.approx(0.05)
 
 
 def test_the_pose_table_splits_b_by_whether_a_showed_the_pose():
