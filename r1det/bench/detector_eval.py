@@ -15,7 +15,7 @@ from r1det.boxes import iou as box_iou
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult, evaluate_detections
 
-__all__ = ["Dets", "above", "predict_online", "keep_labels", "score", "top1_breakdown"]
+__all__ = ["Dets", "above", "found_boxes", "predict_online", "keep_labels", "score", "top1_breakdown"]
 
 #: Detections of one image: (boxes float32 [K, 4] xyxy pixels, scores float32 [K], K labels), best first.
 Dets = tuple[np.ndarray, np.ndarray, list[str]]
@@ -41,6 +41,22 @@ def above(dets: Sequence[Dets], threshold: float) -> list[Dets]:
         out.append((np.asarray(boxes, np.float32).reshape(-1, 4)[keep], np.asarray(scores, np.float32)[keep],
                     [lab for lab, k in zip(labels, keep) if k]))
     return out
+
+
+def found_boxes(dets: Sequence[Dets], frames: Sequence[LabelledFrame], classes: Collection[str],
+                iou: float = 0.5) -> tuple[int, int]:
+    """How many ground-truth boxes of ``classes`` some detection of their own label covers at IoU >= ``iou``,
+    at any score, and how many there are: the recall a ranked mAP reaches at its end."""
+    found = total = 0
+    for (boxes, _, labels), f in zip(dets, frames):
+        boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
+        for label, gt in zip(f.labels, f.boxes.reshape(-1, 4)):
+            if label not in classes:
+                continue
+            total += 1
+            mine = boxes[[lab == label for lab in labels]]
+            found += bool(len(mine)) and float(box_iou(mine, gt[None]).max()) >= iou
+    return found, total
 
 
 def keep_labels(det: Dets, allowed: Collection[str]) -> Dets:

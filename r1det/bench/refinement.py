@@ -176,9 +176,10 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
            examples: list | None = None) -> dict[str, Any]:
     """One test group's tour of B, refinements on A and their scores; with ``examples`` (a list), the busiest
     frame of A and of B with the detections before and after the system's refinement is appended to it."""
-    from r1det.bench.detector_eval import above, predict_online
+    from r1det.bench.detector_eval import above, found_boxes, predict_online
     from r1det.bench.refinement_figures import example
     from r1det.bench.refinement_loop import Wiring, explore, perturbed
+    from r1det.bench.shift import proposal_recall
     from r1det.detection.online.dataset import confirmed_self_labels
     from r1det.refinement.exploration import load_trajectory
     from r1det.refinement.selection import SelectorConfig
@@ -213,7 +214,9 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 before_a, ap_before = _voc(dets_before, frames_a, names)
                 out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before,
                            poses_A=_poses(sim, names),
-                           before_A_at_threshold=_map(above(dets_before, threshold), frames_a, names))
+                           before_A_at_threshold=_map(above(dets_before, threshold), frames_a, names),
+                           # what any classifier on the test proposals can find at most
+                           proposal_recall_A=proposal_recall(detector.extractor, frames_a))
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
         extract_s = update_s = 0.0
@@ -239,6 +242,8 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
         row: dict[str, Any] = {"after_A": map_a, "ap_after_A": ap_a, "after_B": map_b, "ap_after_B": ap_b,
                                "after_A_at_threshold": _map(above(after_a, threshold), frames_a, names),
                                "after_B_at_threshold": _map(above(after_b, threshold), b.frames, names),
+                               "boxes_found_A": found_boxes(after_a, frames_a, names),
+                               "boxes_found_A_at_threshold": found_boxes(above(after_a, threshold), frames_a, names),
                                "images": len(samples), "extract_s": extract_s, "update_s": update_s,
                                "retrained": retrained, "self_labels_left_out": left_out}
         if variant == "weak" and examples is not None:

@@ -68,6 +68,7 @@ def format_tables(result: dict[str, Any]) -> str:
                   f"{pct(s['before_B_at_threshold']['mean'])} |"]
         lines += [f"| {VARIANT_TITLES[v]} | {pct(s[v]['after_A_at_threshold']['mean'])} | "
                   f"{pct(s[v]['after_B_at_threshold']['mean'])} |" for v in cfg["variants"]]
+    lines += _found_lines(result)
     fits = [v for sd in result.get("seeds", {}).values() for v in sd["supervised"]["fit_s"].values()]
     lines += ["", "**Speed** (2 CPU cores; the service extracts features while frames arrive, so what is left after "
               "the last frame is the fit)", "", "| step | median | max | goal |", "|---|---|---|---|"]
@@ -83,6 +84,25 @@ def format_tables(result: dict[str, Any]) -> str:
     lines += [f"| {r['measure']} | {r['paper']} | {r['goal']} | {r['measured']} | {'pass' if r['ok'] else 'miss'} |"
               for r in goal_rows(result)]
     return "\n".join(lines)
+
+
+def _found_lines(result: dict[str, Any]) -> list[str]:
+    """How many of A's boxes each refinement finds at any score and above the threshold, beside how many the test
+    proposals cover (empty for a JSON from before the count)."""
+    groups = [gr for sd in result.get("seeds", {}).values() for gr in sd["groups"].values()]
+    if not groups or any("proposal_recall_A" not in gr for gr in groups):
+        return []
+    recall = float(np.mean([gr["proposal_recall_A"] for gr in groups]))
+    lines = ["", f"Of A's ground-truth boxes, {100 * recall:.1f} % have a test proposal at IoU 0.5 (before the box "
+             "refiner moves it). Found by a detection of their label at IoU 0.5:", "",
+             "| refinement | at any score (%) | above the threshold (%) |", "|---|---|---|"]
+    for v in result["config"]["variants"]:
+        rows = [gr[v] for gr in groups if "boxes_found_A" in gr.get(v, {})]
+        if rows:
+            any_score, cut = (100 * sum(r[k][0] for r in rows) / max(1, sum(r[k][1] for r in rows))
+                              for k in ("boxes_found_A", "boxes_found_A_at_threshold"))
+            lines.append(f"| {VARIANT_TITLES[v]} | {any_score:.1f} | {cut:.1f} |")
+    return lines
 
 
 def _handovers(result: dict[str, Any]) -> dict[str, int]:

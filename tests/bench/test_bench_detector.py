@@ -16,7 +16,7 @@ from r1det.bench.detector import DetectorBenchConfig, main
 from r1det.bench.detector_baseline import BaselineConfig, CurvePoint, PartlyTrainableTrunk, last_miss, time_to_reach
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, frames_per_motion
-from r1det.bench.detector_eval import keep_labels, score, top1_breakdown
+from r1det.bench.detector_eval import above, found_boxes, keep_labels, score, top1_breakdown
 from r1det.bench.detector_report import speedup_verdict
 from r1det.detection.offline.extractor import FeatureExtractor
 from r1det.detection.pretrain.data import LabelledFrame, synthetic_frames
@@ -157,6 +157,18 @@ def test_top1_breakdown_sorts_each_frame_by_its_best_detection():
                                             "no_detection": 0.25}
     assert top1_breakdown([], []) == {"correct": 0.0, "right_label_bad_box": 0.0, "wrong_label": 0.0,
                                       "no_detection": 0.0}
+
+
+def test_found_boxes_counts_the_truth_covered_by_its_own_label_at_any_score_and_above_cuts_by_score():
+    a, b, c = [10, 10, 60, 60], [100, 100, 160, 150], [200, 20, 260, 90]
+    frames = [_frame([a, b], ["a", "b"]), _frame([c], ["c"])]
+    dets = [(np.array([a, b], np.float32), np.array([0.8, -0.4], np.float32), ["a", "b"]),
+            (np.array([c], np.float32), np.array([0.3], np.float32), ["a"])]  # c covered by the wrong label
+    assert found_boxes(dets, frames, ["a", "b", "c"]) == (2, 3)
+    assert found_boxes(above(dets, 0.0), frames, ["a", "b", "c"]) == (1, 3)  # b's only detection scores below 0
+    assert found_boxes(dets, frames, ["b"]) == (1, 1)  # only the classes asked for count
+    kept = above(dets, 0.5)
+    assert [len(d[2]) for d in kept] == [1, 0] and kept[0][2] == ["a"] and kept[1][0].shape == (0, 4)
 
 
 def test_time_to_reach_and_speedup_verdict():

@@ -87,6 +87,18 @@ def test_the_map_at_the_detectors_threshold_is_tabled_beside_the_ranked_one_when
     assert "| no refinement | 41.0 | 32.0 |" in text and "| weak supervision (this system) | 85.0 | 70.0 |" in text
 
 
+def test_the_tables_count_the_boxes_found_at_any_score_and_above_the_threshold_when_the_json_has_them():
+    result = _result()
+    assert "Of A's ground-truth boxes" not in format_tables(result)
+    for g, (recall, found, cut) in zip(("0", "1"), ((0.9, [90, 100], [80, 100]), (0.8, [150, 200], [100, 200]))):
+        grp = result["seeds"]["0"]["groups"][g]
+        grp["proposal_recall_A"] = recall
+        grp["weak"].update(boxes_found_A=found, boxes_found_A_at_threshold=cut)
+    text = format_tables(result)
+    assert "Of A's ground-truth boxes, 85.0 % have a test proposal" in text
+    assert "| weak supervision (this system) | 80.0 | 60.0 |" in text  # 240 and 180 of 300
+
+
 def test_the_tables_sum_the_trackers_hand_overs_by_cause_when_the_json_has_them():
     result = _result()
     assert "hand-overs" not in format_tables(result)  # a JSON from before the count
