@@ -79,7 +79,7 @@ class TrackerModule(Module):
         "stats": "asks answered by the tracker, sent to a human (by cause), drops (JSON)",
     }
     SETTINGS = ("max_time", "overlap_iou", "human_timeout", "hold_timeout", "min_box_px", "min_inside",
-                "check_unseen", "unseen_score", "unseen_iou", "algorithm")
+                "check_unseen", "unseen_score", "unseen_iou", "unseen_asks", "algorithm")
 
     @classmethod
     def ports(cls, cfg: TrackerModuleConfig) -> tuple[PortSpec, ...]:

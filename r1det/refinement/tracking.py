@@ -93,6 +93,8 @@ class TrackerConfig:
         check_unseen: whether a detector box of an ask scoring at least ``unseen_score``, of a label no
             holding track has and overlapping none by more than ``unseen_iou`` (IoU), sends the ask to a
             human (cause ``unseen``).
+        unseen_asks: how many asks in a row such a box's label must be unseen in before the human is asked
+            (a wrong name on a distractor flickers from label to label; an object that came into view keeps it).
     """
 
     algorithm: str = "medianflow"
@@ -108,6 +110,7 @@ class TrackerConfig:
     check_unseen: bool = True
     unseen_score: float = 0.3
     unseen_iou: float = 0.3
+    unseen_asks: int = 3
 
     def __post_init__(self) -> None:
         parent = getattr(super(), "__post_init__", None)
@@ -120,8 +123,8 @@ class TrackerConfig:
                              f"{self.overlap_iou}, {self.min_inside}, {self.unseen_iou}")
         if not math.isfinite(self.unseen_score):
             raise ValueError(f"unseen_score must be a finite score, got {self.unseen_score}")
-        if self.history < 1 or self.max_queued < 1 or self.max_held < 1 or self.min_box_px < 0:
-            raise ValueError("history, max_queued and max_held must be >= 1, min_box_px >= 0")
+        if self.history < 1 or self.max_queued < 1 or self.max_held < 1 or self.min_box_px < 0 or self.unseen_asks < 1:
+            raise ValueError("history, max_queued, max_held and unseen_asks must be >= 1, min_box_px >= 0")
         if not re.fullmatch(r"[a-z]+", self.algorithm):
             raise ValueError(f"algorithm must be a tracker name such as kcf or csrt, got {self.algorithm!r}")
 
@@ -301,6 +304,7 @@ class AnnotationTracker:
         self.withdrawn: deque[str] = deque(maxlen=256)
         self.known_ids: deque[str] = deque(maxlen=1024)       # ids asked lately (repeats are dropped)
         self.refuted: set[str] = set()  # labels a human left out although the detector was sure (no "unseen")
+        self.unseen_streak: dict[str, int] = {}  # label -> consecutive asks in which it was unseen
 
     # ------------------------------------------------------------ commands
     def propagate(self) -> Actions:
@@ -473,8 +477,9 @@ class AnnotationTracker:
         if frame is None:
             self.counts["frame_missing"] += 1
         cfg = self.config
-        unseen = (unseen_boxes(frame, ask.boxes, ask.labels, ask.scores, cfg.unseen_score, cfg.unseen_iou,
-                               self.refuted) if cfg.check_unseen else np.zeros(len(ask.boxes), bool))
+        unseen = self._persistent(unseen_boxes(frame, ask.boxes, ask.labels, ask.scores, cfg.unseen_score,
+                                               cfg.unseen_iou, self.refuted) if cfg.check_unseen
+                                  else np.zeros(len(ask.boxes), bool), ask.labels)
         cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()))
         if cause is None:
             assert frame is not None
@@ -486,6 +491,14 @@ class AnnotationTracker:
         self.counts[f"cause_{cause}"] += 1
         self.pending = _Pending(ask, cause, self.clock())
         return Actions(asks=[self._human_ask(ask, frame, cause, unseen)], exploration=[["pause", cause]])
+
+    def _persistent(self, unseen: np.ndarray, labels: list[str]) -> np.ndarray:
+        """Bool [N]: the ``unseen`` boxes whose label was unseen in this ask and in the ``unseen_asks - 1``
+        asks decided before it (a wrong name on a distractor flickers from label to label; an object that
+        came into view keeps its name)."""
+        now = {lab for lab, u in zip(labels, unseen) if u}
+        self.unseen_streak = {lab: self.unseen_streak.get(lab, 0) + 1 for lab in now}
+        return unseen & np.array([self.unseen_streak.get(lab, 0) >= self.config.unseen_asks for lab in labels], bool)
 
     @staticmethod
     def _human_ask(ask: AnnotationRequest, frame: FrameTracks | None, cause: str,
@@ -528,6 +541,7 @@ class AnnotationTracker:
         self.pending = None
         self.refuted |= {lab for lab, s in zip(p.ask.labels, p.ask.scores)
                          if s >= self.config.unseen_score} - set(reply.labels)
+        self.unseen_streak = {}
         self._initialise(p.ask.seq, img.data, boxes, list(reply.labels))
         actions = Actions(annotations=[Annotation(seq=p.ask.seq, stamp=p.ask.stamp, request_id=p.ask.request_id,
                                                   image_seq=p.ask.seq, boxes=boxes, labels=list(reply.labels),

@@ -217,7 +217,7 @@ def test_quality_cause_order_and_empty_input():
 
 
 def test_a_sure_detector_box_no_track_covers_asks_a_human_with_it_in_the_guess(clock):
-    tr = started(clock, unseen_score=0.3, unseen_iou=0.3)
+    tr = started(clock, unseen_score=0.3, unseen_iou=0.3, unseen_asks=1)
     tr.on_frame(1, scene(1))
     new_object = np.array([[150, 20, 190, 50]], np.float32)  # where neither rectangle is
     out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
@@ -236,7 +236,7 @@ def test_a_sure_detector_box_no_track_covers_asks_a_human_with_it_in_the_guess(c
     ("mug_1", 0.6, 200, True),    # a tracked label elsewhere: a look-alike or a false positive, not new
 ])
 def test_the_unseen_check_wants_a_sure_box_of_a_new_label_off_every_track(clock, label, score, shift, answered):
-    tr = started(clock, unseen_score=0.3, unseen_iou=0.3)
+    tr = started(clock, unseen_score=0.3, unseen_iou=0.3, unseen_asks=1)
     tr.on_frame(1, scene(1))
     box = truth(1)[:1] + np.float32([shift, 0, shift, 0])
     out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
@@ -259,6 +259,27 @@ def test_a_label_the_human_left_out_although_the_detector_was_sure_asks_no_more(
     assert out.annotations and not out.asks
     tr.stop()
     assert tr.stats()["refuted"] == []
+
+
+def test_with_unseen_asks_a_label_must_be_unseen_in_that_many_asks_in_a_row(clock):
+    """unseen_asks 2: a distractor whose name flickers (cup_3, then bottle_2) asks nobody; a new object that
+    keeps its name asks at its second ask in a row; a human answer starts the count again."""
+    tr = started(clock, unseen_asks=2)
+    off_tracks = [[150, 20, 190, 50]]
+
+    def sure(seq: int, label: str) -> AnnotationRequest:
+        tr.on_frame(seq, scene(seq))
+        return AnnotationRequest(seq=seq, stamp=float(seq), request_id=f"ws-{seq}",
+                                 image=Image.rgb(scene(seq), seq=seq), boxes=off_tracks, labels=[label], scores=[0.6],
+                                 reason="x")
+    for seq, label in enumerate(("cup_3", "bottle_2", "cup_3"), start=1):
+        assert tr.on_ask(sure(seq, label)).annotations  # never twice in a row
+    out = tr.on_ask(sure(4, "cup_3"))
+    assert out.asks[0].reason == "unseen" and out.asks[0].labels[-1] == "cup_3"
+    tr.on_reply(answer(out.asks[0]))
+    assert tr.on_ask(sure(5, "bottle_2")).annotations  # the count starts again after the answer
+    with pytest.raises(ValueError, match="unseen_asks"):
+        TrackerConfig(unseen_asks=0)
 
 
 def test_check_unseen_false_turns_the_check_off_and_a_score_must_be_finite(clock):
