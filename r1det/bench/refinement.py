@@ -23,9 +23,8 @@ out; distractors have no box, so a detection on one is a false positive). The mA
 (at most 100 per frame after NMS), as the VOC devkit does with what a detector submits: a score cut costs
 recall, and under the 11-point AP a class whose recall stops short of 1 loses 1/11 at once. The mAP of the
 detections above the detector's threshold (what the robot shows and the selector sees) is kept beside it
-(``*_at_threshold``). Writes JSON, prints the tables
-and with ``--report`` writes the markdown report and its PNG figures (the command line:
-:mod:`r1det.bench.refinement_cli`).
+(``*_at_threshold``). Writes JSON, prints the tables and with ``--report`` writes the markdown report and its
+PNG figures (the command line: :mod:`r1det.bench.refinement_cli`).
 """
 from __future__ import annotations
 
@@ -215,7 +214,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 out.update(frames_A=len(frames_a), before_A=before_a, ap_before_A=ap_before,
                            poses_A=_poses(sim, names),
                            before_A_at_threshold=_map(above(dets_before, threshold), frames_a, names),
-                           # what any classifier on the test proposals can find at most
+                           # the boxes a test proposal covers (before the box refiner moves it)
                            proposal_recall_A=proposal_recall(detector.extractor, frames_a))
         # the service extracts an annotated frame's features as it arrives (during the exploration); the
         # update at the end of the round is the retraining alone: the two are timed apart
