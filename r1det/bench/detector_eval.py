@@ -15,7 +15,7 @@ from r1det.boxes import iou as box_iou
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult, evaluate_detections
 
-__all__ = ["Dets", "above", "found_boxes", "predict_online", "keep_labels", "score", "top1_breakdown"]
+__all__ = ["Dets", "above", "as_dets", "found_boxes", "predict_online", "keep_labels", "score", "top1_breakdown"]
 
 #: Detections of one image: (boxes float32 [K, 4] xyxy pixels, scores float32 [K], K labels), best first.
 Dets = tuple[np.ndarray, np.ndarray, list[str]]
@@ -27,9 +27,13 @@ def predict_online(detector, frames: Sequence[LabelledFrame], desc: str = "predi
     detector's (``-math.inf``: every detection, as VOC mAP ranks them)."""
     out: list[Dets] = []
     for f in tqdm(frames, desc=desc, unit="frame", mininterval=2, leave=False):
-        d = detector.predict(f.image, score_threshold)
-        out.append((d.boxes.numpy().reshape(-1, 4), d.scores.numpy().reshape(-1), list(d.labels)))
+        out.append(as_dets(detector.predict(f.image, score_threshold)))
     return out
+
+
+def as_dets(result) -> Dets:
+    """An ``OnlineDetector.predict`` result as numpy :data:`Dets`."""
+    return result.boxes.numpy().reshape(-1, 4), result.scores.numpy().reshape(-1), list(result.labels)
 
 
 def above(dets: Sequence[Dets], threshold: float) -> list[Dets]:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from r1det.bench.detector_eval import Dets, above
+from r1det.bench.detector_eval import Dets, above, as_dets
 from r1det.bus.messages import Annotation, Detections, GroundTruth, Image
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.refinement.exploration import Explorer, Step, Trajectory
@@ -204,8 +204,7 @@ def explore(sim, detector, trajectory: Trajectory, group: int, arrangement: str,
         boxes = np.array([g.box for g in gt], np.float32).reshape(-1, 4)
         labels = [g.label for g in gt]
         # every detection is kept for the mAP (VOC ranks them all); the selector sees the operating threshold's
-        r = detector.predict(cam.rgb, score_threshold=-math.inf)
-        ranked = (r.boxes.numpy().reshape(-1, 4), r.scores.numpy().reshape(-1), list(r.labels))
+        ranked = as_dets(detector.predict(cam.rgb, score_threshold=-math.inf))
         result = above([ranked], detector.config.score_threshold)[0]
         explorer.on_scored()
         out.frames.append(LabelledFrame(cam.rgb, boxes, labels, arrangement, group))

@@ -25,7 +25,8 @@ holds, and otherwise forwarded to a human with one cause, checked in this order:
   ``unseen_iou`` (an object that came into view after the human's answer). A label a human left out of an
   answer although the detector saw it that sure on the asked frame is *refuted* and triggers this no more
   until ``stop`` (a distractor or a look-alike the detector names wrongly would otherwise ask the human at
-  every ask). The human's guess then holds the tracks and these boxes.
+  every ask). With ``unseen_asks`` > 1 the label must be unseen in that many asks in a row (a wrong name
+  on a distractor changes from ask to ask). The human's guess then holds the tracks and these boxes.
 
 Policies, chosen so that the output is a function of the inputs' order (and the injected clock):
 
