@@ -10,8 +10,10 @@ A group is scored on its own objects (VOC07 mAP at IoU 0.5): a detection of one 
 positive wherever that object is not, a distractor included, and detections of the other groups'
 objects are left out, as the paper scores a group's sequence.
 
-Prints a table (rows: scenes, columns: groups, their mean, and the RPN's proposal recall at IoU 0.5: the
-most any classifier on those proposals can find) and writes JSON and a PNG figure (mean mAP per row).
+Prints a table (rows: scenes, columns: groups, their mean, the mean of the detections above the detector's
+threshold, and the RPN's proposal recall at IoU 0.5: the most any classifier on those proposals can find; the
+mAP ranks every detection, as the VOC devkit and ``r1det bench refinement`` do) and writes JSON and a PNG
+figure (mean mAP per row).
 ``r1det sim shift`` draws one view per factor.
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -99,15 +102,19 @@ def chosen_scenes(keys: tuple[str, ...]) -> list[tuple[str, tuple[str, ...]]]:
     return [(label, f) for label, f in scenes() if not keys or label == SCENES[0] or row_key(label) in keys]
 
 
-def _score_groups(detector, frames, groups: dict[int, list[str]]) -> dict[str, float]:
-    from r1det.bench.detector_eval import predict_online, score
+def _score_groups(detector, frames, groups: dict[int, list[str]]) -> tuple[dict[str, float], dict[str, float]]:
+    """Per group and their mean: the mAP ranking every detection (as the VOC devkit does), and the mAP of the
+    detections above the detector's threshold (what the bus carries)."""
+    from r1det.bench.detector_eval import above, predict_online, score
 
-    dets = predict_online(detector, frames, "score views")
-    out = {}
-    for g, names in groups.items():
-        idx = [i for i, f in enumerate(frames) if f.scene == g]
-        out[str(g)] = float(score([dets[i] for i in idx], [frames[i] for i in idx], names).map)
-    out["mean"] = float(np.mean([out[str(g)] for g in groups]))
+    ranked = predict_online(detector, frames, "score views", -math.inf)
+    cut = above(ranked, detector.config.score_threshold)
+    out: tuple[dict[str, float], dict[str, float]] = ({}, {})
+    for dets, m in zip((ranked, cut), out):
+        for g, names in groups.items():
+            idx = [i for i, f in enumerate(frames) if f.scene == g]
+            m[str(g)] = float(score([dets[i] for i in idx], [frames[i] for i in idx], names).map)
+        m["mean"] = float(np.mean([m[str(g)] for g in groups]))
     return out
 
 
@@ -163,9 +170,11 @@ def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
                      desc="extract view features")
     detector, timing, _ = learn_classes(cache, BenchFrames(names, tuple(groups), train, [], [], render_s),
                                         online_cfg, eval_incremental=False)
-    result_rows = {label: {"factors": list(shift), "views": len(views[label]),
-                           "map": _score_groups(detector, views[label], groups),
-                           "proposal_recall": proposal_recall(cache, views[label])} for label, shift in rows}
+    result_rows = {}
+    for label, shift in rows:
+        ranked, at_threshold = _score_groups(detector, views[label], groups)
+        result_rows[label] = {"factors": list(shift), "views": len(views[label]), "map": ranked,
+                              "map_at_threshold": at_threshold, "proposal_recall": proposal_recall(cache, views[label])}
     return {
         "benchmark": "shift",
         "config": {**dataclasses.asdict(config), "weights": str(weights), "objects": names,
@@ -179,17 +188,20 @@ def run(config: ShiftBenchConfig, weights: Path) -> dict[str, Any]:
 
 
 def format_table(result: dict[str, Any]) -> str:
-    """Markdown table: one row per scene, mAP per group and the mean, and the mean's change from all factors."""
+    """Markdown table: one row per scene, mAP per group (every detection ranked) and the mean, the mean's change
+    from all factors, the mean of the detections above the detector's threshold, and the proposal recall."""
     groups = list(result["config"]["groups"])
-    head = "| scene | " + " | ".join(f"group {g}" for g in groups) + " | mean | change | proposal recall |"
-    lines = [head, "|" + "---|" * (len(groups) + 4)]
+    head = ("| scene | " + " | ".join(f"group {g}" for g in groups)
+            + " | mean | change | mean above threshold | proposal recall |")
+    lines = [head, "|" + "---|" * (len(groups) + 5)]
     base = result["rows"][SCENES[0]]["map"]["mean"]
     for label, row in result["rows"].items():
         m = row["map"]
         change = "" if label == SCENES[0] else f"{m['mean'] - base:+.3f}"
         cells = " | ".join(f"{m[g]:.3f}" for g in groups)
+        cut = row.get("map_at_threshold", {}).get("mean", float("nan"))
         recall = row.get("proposal_recall", float("nan"))
-        lines.append(f"| {label} | {cells} | **{m['mean']:.3f}** | {change} | {recall:.3f} |")
+        lines.append(f"| {label} | {cells} | **{m['mean']:.3f}** | {change} | {cut:.3f} | {recall:.3f} |")
     return "\n".join(lines)
 
 

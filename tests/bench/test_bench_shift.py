@@ -20,12 +20,13 @@ def test_rows_turn_each_factor_off_once():
 def test_table_gives_each_row_its_groups_mean_and_change():
     groups = {"0": ["a_0"], "1": ["b_0"]}
     rows = {label: {"factors": list(f), "views": 8, "map": {"0": 0.2 + 0.1 * k, "1": 0.4, "mean": 0.3 + 0.05 * k},
-                    "proposal_recall": 0.9} for k, (label, f) in enumerate(scenes())}
+                    "map_at_threshold": {"0": 0.1, "1": 0.3, "mean": 0.2}, "proposal_recall": 0.9}
+            for k, (label, f) in enumerate(scenes())}
     text = format_table({"config": {"groups": groups}, "rows": rows})
     lines = text.splitlines()
-    assert lines[0] == "| scene | group 0 | group 1 | mean | change | proposal recall |"
-    assert lines[2] == "| all factors | 0.200 | 0.400 | **0.300** |  | 0.900 |"
-    assert lines[3] == "| without viewpoint | 0.300 | 0.400 | **0.350** | +0.050 | 0.900 |"
+    assert lines[0] == "| scene | group 0 | group 1 | mean | change | mean above threshold | proposal recall |"
+    assert lines[2] == "| all factors | 0.200 | 0.400 | **0.300** |  | 0.200 | 0.900 |"
+    assert lines[3] == "| without viewpoint | 0.300 | 0.400 | **0.350** | +0.050 | 0.200 | 0.900 |"
     assert len(lines) == 2 + len(rows)
 
 
@@ -73,3 +74,35 @@ def test_rows_are_picked_by_short_name_with_all_factors_always_first():
     assert len(chosen_scenes(())) == len(SCENES)
     with pytest.raises(ValueError, match="unknown row"):
         ShiftBenchConfig(rows=("-weather",))
+
+
+def test_groups_are_scored_ranking_every_detection_and_above_the_threshold():
+    """A right detection scored below the detector's threshold counts in the ranked mAP, not in the other;
+    each group is scored on its own frames and objects only."""
+    import math
+    import types
+
+    import numpy as np
+    import torch
+
+    from r1det.bench.shift import _score_groups
+    from r1det.detection.online.detector import DetectionResult
+    from r1det.detection.pretrain.data import LabelledFrame
+
+    box = np.array([[2, 2, 12, 12]], np.float32)
+    frames = [LabelledFrame(np.full((24, 32, 3), k, np.uint8), box, [name], "A", g)
+              for k, (name, g) in enumerate([("a", 0), ("a", 0), ("b", 1)])]
+    scores = {0: 0.8, 1: -0.4, 2: 0.5}  # frame 1's right box scores below the threshold 0
+
+    class Scripted:
+        config = types.SimpleNamespace(score_threshold=0.0)
+
+        def predict(self, image, score_threshold=None):
+            assert score_threshold == -math.inf
+            k = int(image[0, 0, 0])
+            return DetectionResult(torch.from_numpy(box), torch.tensor([scores[k]]), [frames[k].labels[0]])
+
+    ranked, cut = _score_groups(Scripted(), frames, {0: ["a"], 1: ["b"]})
+    assert ranked == {"0": 1.0, "1": 1.0, "mean": 1.0}
+    assert cut["1"] == 1.0 and cut["0"] == pytest.approx(6 / 11)  # VOC07 11-point AP at recall 1/2
+    assert cut["mean"] == pytest.approx((1 + 6 / 11) / 2)
