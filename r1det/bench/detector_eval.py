@@ -15,7 +15,8 @@ from r1det.boxes import iou as box_iou
 from r1det.detection.pretrain.data import LabelledFrame
 from r1det.eval.voc import VocResult, evaluate_detections
 
-__all__ = ["Dets", "above", "as_dets", "found_boxes", "predict_online", "keep_labels", "score", "top1_breakdown"]
+__all__ = ["Dets", "above", "as_dets", "found_boxes", "label_errors", "predict_online", "keep_labels", "score",
+           "top1_breakdown"]
 
 #: Detections of one image: (boxes float32 [K, 4] xyxy pixels, scores float32 [K], K labels), best first.
 Dets = tuple[np.ndarray, np.ndarray, list[str]]
@@ -61,6 +62,54 @@ def found_boxes(dets: Sequence[Dets], frames: Sequence[LabelledFrame], classes: 
             mine = boxes[[lab == label for lab in labels]]
             found += bool(len(mine)) and float(box_iou(mine, gt[None]).max()) >= iou
     return found, total
+
+
+#: The fates :func:`label_errors` counts.
+LABEL_FATES = ("right", "grown", "shrunk", "shifted", "gone", "missed", "at_border")
+
+
+def label_errors(annotations: Sequence[tuple[np.ndarray, list[str]]], frames: Sequence[LabelledFrame],
+                 classes: Collection[str], iou: float = 0.5, grow: float = 1.5, border_px: float = 2.0
+                 ) -> dict[str, int]:
+    """What went wrong with annotations (a tracker's boxes, say), box by box, against their frames' truth.
+
+    Args:
+        annotations: per frame, (boxes float32 [K, 4] xyxy pixels, K labels). frames: the same frames' truth
+            (ground-truth boxes are occlusion-aware: only the visible pixels count).
+        classes: the labels counted. iou: a box is right at IoU >= ``iou`` with its label's ground truth.
+        grow: a wrong box this many times the ground truth's area (or 1/``grow``) is "grown" ("shrunk").
+        border_px: a ground-truth box within this many pixels of the image's edge is cut by it.
+    Returns:
+        counts of annotated boxes: "right"; wrong with the object in view: "grown" (e.g. it kept the hidden part
+        of an object now partly occluded or leaving the image), "shrunk", "shifted" (about the right size, in the
+        wrong place); "gone" (the label's object is not in the frame's truth: out of view or hidden). And of
+        ground-truth boxes: "missed" (no box of its label in an annotated frame). "at_border": of the wrong and
+        missed ones, those whose ground truth touches the image's edge.
+    """
+    out = dict.fromkeys(LABEL_FATES, 0)
+    for (boxes, labels), f in zip(annotations, frames):
+        boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
+        h, w = f.image.shape[:2]
+        truth = {lab: b for lab, b in zip(f.labels, f.boxes.reshape(-1, 4)) if lab in classes}
+        cut = {lab: bool(b[0] <= border_px or b[1] <= border_px or b[2] >= w - border_px or b[3] >= h - border_px)
+               for lab, b in truth.items()}
+        for box, label in zip(boxes, labels):
+            if label not in classes:
+                continue
+            gt = truth.get(label)
+            if gt is None:
+                out["gone"] += 1
+                continue
+            if float(box_iou(box[None], gt[None])[0, 0]) >= iou:
+                out["right"] += 1
+                continue
+            ratio = float(np.prod(box[2:] - box[:2]) / max(1e-6, float(np.prod(gt[2:] - gt[:2]))))
+            out["grown" if ratio > grow else "shrunk" if ratio < 1 / grow else "shifted"] += 1
+            out["at_border"] += cut[label]
+        for label in set(truth) - set(labels):
+            out["missed"] += 1
+            out["at_border"] += cut[label]
+    return out
 
 
 def keep_labels(det: Dets, allowed: Collection[str]) -> Dets:

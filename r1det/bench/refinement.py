@@ -127,9 +127,22 @@ def _poses(sim, names) -> dict[str, str]:
 
 def _label_map(labelled, frames_by_seq, names, annotators) -> float:
     """VOC07 mAP of the annotations of ``annotators`` as detections (score 1) against their frames' truth."""
-    chosen = [lab for lab in labelled.values() if lab.annotator in annotators and lab.seq in frames_by_seq]
+    chosen = _chosen(labelled, frames_by_seq, annotators)
     dets = [(lab.boxes, np.ones(len(lab.labels), np.float32), list(lab.labels)) for lab in chosen]
     return _map(dets, [frames_by_seq[lab.seq] for lab in chosen], names)
+
+
+def _label_errors(labelled, frames_by_seq, names, annotators) -> dict[str, int]:
+    """:func:`r1det.bench.detector_eval.label_errors` of the annotations of ``annotators``."""
+    from r1det.bench.detector_eval import label_errors
+
+    chosen = _chosen(labelled, frames_by_seq, annotators)
+    return label_errors([(lab.boxes, list(lab.labels)) for lab in chosen], [frames_by_seq[lab.seq] for lab in chosen],
+                        names)
+
+
+def _chosen(labelled, frames_by_seq, annotators) -> list:
+    return [lab for lab in labelled.values() if lab.annotator in annotators and lab.seq in frames_by_seq]
 
 
 class _Snapshot:
@@ -258,6 +271,7 @@ def _group(sim, detector, snap: _Snapshot, g: int, cfg: RefinementBenchConfig, s
                 by=exp.by_annotator(), tracker_answers=trk["answered_by_tracker"],
                 handovers=trk["by_cause"], track_failures=trk["track_failures"],
                 tracker_map=_label_map(exp.labelled, by_seq, names, {"tracker"}),
+                tracker_errors=_label_errors(exp.labelled, by_seq, names, {"tracker"}),
                 pseudo_map=_label_map(exp.labelled, by_seq, names, {"self", "tracker", "teacher"}),
                 explore_sim_s=exp.sim_s, explore_wall_s=exp.wall_s, scored=exp.counts["scored"],
                 pauses=exp.counts["controls"]["pause"], explorer=exp.counts["explorer"]["state"])

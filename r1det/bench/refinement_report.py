@@ -42,10 +42,14 @@ def format_tables(result: dict[str, Any]) -> str:
                      f"{w['al_images']['per_group'][k]:.1f} / {w['al_boxes']['per_group'][k]:.1f} | "
                      f"{w['ssl_images']['per_group'][k]:.1f} | {pct(w['tracker_map']['per_group'][k])} "
                      f"({PAPER['tracker_map'][g]}) | {pct(w['pseudo_map']['per_group'][k])} |")
-    causes = _handovers(result)
+    causes = _summed(result, "handovers")
     if causes:
         lines += ["", "The tracker's hand-overs to the human, by cause (all seeds and groups): "
                   + ", ".join(f"{c} {n}" for c, n in causes.items()) + "."]
+    fates = _summed(result, "tracker_errors")
+    if fates:
+        lines += ["", "The tracker's boxes against the truth (all seeds and groups; `label_errors`): "
+                  + ", ".join(f"{c} {n}" for c, n in fates.items()) + "."]
     lines += ["", "**Table III: arrangement B, other view poses (generalisation)**", "",
               "| group | before ref. mAP (%) | after ref. mAP (%) |", "|---|---|---|"]
     for k, g in enumerate(groups):
@@ -105,11 +109,11 @@ def _found_lines(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _handovers(result: dict[str, Any]) -> dict[str, int]:
-    """The system's hand-overs to a human summed over seeds and groups, by the tracker's cause ({} when the
-    JSON predates the count)."""
-    rows = [gr["weak"]["handovers"] for sd in result.get("seeds", {}).values() for gr in sd["groups"].values()
-            if "handovers" in gr["weak"]]
+def _summed(result: dict[str, Any], key: str) -> dict[str, int]:
+    """The system's (the "weak" variant's) counts under ``key`` summed over seeds and groups ({} when the JSON
+    predates them)."""
+    rows = [gr["weak"][key] for sd in result.get("seeds", {}).values() for gr in sd["groups"].values()
+            if key in gr["weak"]]
     return {c: sum(r.get(c, 0) for r in rows) for c in rows[0]} if rows else {}
 
 

@@ -16,7 +16,7 @@ from r1det.bench.detector import DetectorBenchConfig, main
 from r1det.bench.detector_baseline import BaselineConfig, CurvePoint, PartlyTrainableTrunk, last_miss, time_to_reach
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, frames_per_motion
-from r1det.bench.detector_eval import above, found_boxes, keep_labels, score, top1_breakdown
+from r1det.bench.detector_eval import above, found_boxes, keep_labels, label_errors, score, top1_breakdown
 from r1det.bench.detector_report import speedup_verdict
 from r1det.detection.offline.extractor import FeatureExtractor
 from r1det.detection.pretrain.data import LabelledFrame, synthetic_frames
@@ -120,6 +120,21 @@ def test_cached_extractor_answers_only_identical_requests(extractor):
 
 def _frame(boxes, labels) -> LabelledFrame:
     return LabelledFrame(np.zeros((240, 320, 3), np.uint8), np.asarray(boxes, np.float32).reshape(-1, 4), labels, "t")
+
+
+def test_label_errors_tell_each_annotated_box_its_fate_against_the_truth():
+    a, b, c, edge = [10, 10, 60, 60], [100, 100, 160, 150], [200, 20, 260, 90], [280, 100, 320, 160]
+    frames = [_frame([a, b, c], ["a", "b", "c"]), _frame([edge, a], ["e", "a"]), _frame([b], ["b"])]
+    annotations = [
+        (np.array([[12, 10, 60, 62], [90, 90, 190, 180], [225, 20, 285, 90]], np.float32), ["a", "b", "c"]),
+        (np.array([[290, 120, 300, 130]], np.float32), ["e"]),  # a's box is missed, e's shrunk
+        (np.array([b, a], np.float32), ["b", "gone"]),  # "gone" is not on the frame
+    ]
+    fates = label_errors(annotations, frames, ["a", "b", "c", "e", "gone"])
+    # a right; b 3 times its truth: grown; c shifted (IoU 0.41, same size); e shrunk at the border; a missed
+    assert fates == {"right": 2, "grown": 1, "shrunk": 1, "shifted": 1, "gone": 1, "missed": 1, "at_border": 1}
+    assert label_errors(annotations, frames, ["a"]) == {"right": 1, "grown": 0, "shrunk": 0, "shifted": 0,
+                                                        "gone": 0, "missed": 1, "at_border": 0}
 
 
 def test_keep_labels_filters_and_handles_no_detections():

@@ -107,6 +107,15 @@ def test_the_tables_sum_the_trackers_hand_overs_by_cause_when_the_json_has_them(
     assert "by cause (all seeds and groups): no_tracks 2, track_failed 7, unseen 0." in format_tables(result)
 
 
+def test_the_tables_sum_the_fates_of_the_trackers_boxes_when_the_json_has_them():
+    result = _result()
+    assert "against the truth" not in format_tables(result)
+    for g, n in zip(("0", "1"), (3, 4)):
+        result["seeds"]["0"]["groups"][g]["weak"]["tracker_errors"] = {"right": 10 * n, "grown": n, "missed": 1}
+    assert ("boxes against the truth (all seeds and groups; `label_errors`): right 70, grown 7, missed 2."
+            in format_tables(result))
+
+
 def test_the_report_links_its_figures_and_says_which_goals_are_missed_by_how_much(tmp_path):
     from r1det.bench.detector_eval import Dets
     from r1det.bench.refinement_figures import Example, plot_examples, plot_groups, plot_manual
