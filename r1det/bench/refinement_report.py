@@ -114,7 +114,8 @@ def _summed(result: dict[str, Any], key: str) -> dict[str, int]:
     predates them)."""
     rows = [gr["weak"][key] for sd in result.get("seeds", {}).values() for gr in sd["groups"].values()
             if key in gr["weak"]]
-    return {c: sum(r.get(c, 0) for r in rows) for c in rows[0]} if rows else {}
+    keys = dict.fromkeys(c for r in rows for c in r)  # every cause any row has, in the order first seen
+    return {c: sum(r.get(c, 0) for r in rows) for c in keys}
 
 
 def goal_rows(result: dict[str, Any]) -> list[dict[str, Any]]:

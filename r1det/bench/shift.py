@@ -109,10 +109,11 @@ def _score_groups(detector, frames, groups: dict[int, list[str]]) -> tuple[dict[
 
     ranked = predict_online(detector, frames, "score views", -math.inf)
     cut = above(ranked, detector.config.score_threshold)
+    of_group = {g: [i for i, f in enumerate(frames) if f.scene == g] for g in groups}
     out: tuple[dict[str, float], dict[str, float]] = ({}, {})
     for dets, m in zip((ranked, cut), out):
         for g, names in groups.items():
-            idx = [i for i, f in enumerate(frames) if f.scene == g]
+            idx = of_group[g]
             m[str(g)] = float(score([dets[i] for i in idx], [frames[i] for i in idx], names).map)
         m["mean"] = float(np.mean([m[str(g)] for g in groups]))
     return out

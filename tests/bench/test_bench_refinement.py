@@ -112,7 +112,8 @@ def test_the_tables_sum_the_fates_of_the_trackers_boxes_when_the_json_has_them()
     assert "against the truth" not in format_tables(result)
     for g, n in zip(("0", "1"), (3, 4)):
         result["seeds"]["0"]["groups"][g]["weak"]["tracker_errors"] = {"right": 10 * n, "grown": n, "missed": 1}
-    assert ("boxes against the truth (all seeds and groups; `label_errors`): right 70, grown 7, missed 2."
+    result["seeds"]["0"]["groups"]["1"]["weak"]["tracker_errors"]["gone"] = 2  # a cause only one group has
+    assert ("boxes against the truth (all seeds and groups; `label_errors`): right 70, grown 7, missed 2, gone 2."
             in format_tables(result))
 
 
