@@ -47,6 +47,7 @@ class PortStats:
     received: int = 0          # valid messages accepted (input) or written (output)
     dropped_bad: int = 0       # payloads rejected by validation
     overwritten: int = 0       # latest-only: unread messages replaced by a newer one
+    after_close: int = 0       # output: writes dropped because the port was already closed (at shutdown)
     last_error: str = ""
 
 
@@ -106,10 +107,15 @@ class OutPort(_Port):
 
     def write(self, msg: Message) -> int:
         """Publish ``msg``. A ``seq`` < 0 gets the port's next sequence number and a zero ``stamp``
-        the current time. Returns the sequence number sent."""
+        the current time. Returns the sequence number sent. After :meth:`close` (a callback thread of the
+        module may still be handling a message while the node shuts down) the message is dropped and
+        counted in ``after_close``."""
         if not isinstance(msg, self.msg_type):
             raise TypeError(f"port {self.name} carries {self.msg_type.TYPE}, not {type(msg).__name__}")
         with self._lock:
+            if self._closed:
+                self.stats.after_close += 1
+                return msg.seq
             if msg.seq < 0:
                 msg.seq = self._seq
             self._seq = max(self._seq, msg.seq) + 1
@@ -127,9 +133,10 @@ class OutPort(_Port):
         return {**super().info(), "readers": self.has_readers()}
 
     def close(self) -> None:
-        if not self._closed:
-            self._pub.undeclare()
-        super().close()
+        with self._lock:  # not while a write is putting
+            if not self._closed:
+                self._pub.undeclare()
+            super().close()
 
 
 class InPort(_Port, Generic[M]):
