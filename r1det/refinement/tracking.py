@@ -20,6 +20,9 @@ holds, and otherwise forwarded to a human with one cause, checked in this order:
   a failed track stays failed until the next human answer;
 * ``overlap``: two boxes of different labels overlap with IoU > ``overlap_iou``;
 * ``too_old``: the tracks were initialised more than ``max_time`` seconds before frame ``s`` was tracked;
+* ``drift``: a holding track has drifted off its object: the ask has a box of the track's label scoring at
+  least ``drift_score`` that overlaps the track's box, and none of them overlaps it by ``drift_iou`` (IoU)
+  or more (MedianFlow's own check misses a box that slowly grows, shrinks or slides along a thin object);
 * ``unseen``: the detector sees an object the tracks lack: a box of the ask scoring at least
   ``unseen_score``, of a label no holding track has, overlapping no holding track by more than
   ``unseen_iou`` (an object that came into view after the human's answer). A label a human left out of an
@@ -70,7 +73,7 @@ from r1det.detection.service.commands import valid_label
 log = logging.getLogger(__name__)
 
 #: the causes of an ask sent to a human, in the order they are checked
-CAUSES: tuple[str, ...] = ("no_tracks", "track_failed", "overlap", "too_old", "unseen")
+CAUSES: tuple[str, ...] = ("no_tracks", "track_failed", "overlap", "too_old", "drift", "unseen")
 _EDGE_TOLERANCE_PX = 1.0  # a human's box may reach this far past the image border (then it is clipped)
 
 
@@ -96,6 +99,9 @@ class TrackerConfig:
             human (cause ``unseen``).
         unseen_asks: how many asks in a row such a box's label must be unseen in before the human is asked
             (a wrong name on a distractor flickers from label to label; an object that came into view keeps it).
+        check_drift: whether a holding track that the detector's box of its label overlaps by less than
+            ``drift_iou`` (IoU, of the ask's boxes scoring at least ``drift_score`` that overlap it at all)
+            sends the ask to a human (cause ``drift``).
     """
 
     algorithm: str = "medianflow"
@@ -112,6 +118,9 @@ class TrackerConfig:
     unseen_score: float = 0.3
     unseen_iou: float = 0.3
     unseen_asks: int = 3
+    check_drift: bool = True
+    drift_score: float = 0.5
+    drift_iou: float = 0.5
 
     def __post_init__(self) -> None:
         parent = getattr(super(), "__post_init__", None)
@@ -119,11 +128,13 @@ class TrackerConfig:
             parent()
         if self.max_time <= 0 or self.human_timeout <= 0 or self.hold_timeout <= 0:
             raise ValueError("max_time, human_timeout and hold_timeout must be positive seconds")
-        if not 0 < self.overlap_iou <= 1 or not 0 < self.min_inside <= 1 or not 0 <= self.unseen_iou < 1:
-            raise ValueError(f"overlap_iou and min_inside must be in (0, 1], unseen_iou in [0, 1), got "
-                             f"{self.overlap_iou}, {self.min_inside}, {self.unseen_iou}")
-        if not math.isfinite(self.unseen_score):
-            raise ValueError(f"unseen_score must be a finite score, got {self.unseen_score}")
+        if not 0 < self.overlap_iou <= 1 or not 0 < self.min_inside <= 1 or not 0 <= self.unseen_iou < 1 \
+                or not 0 < self.drift_iou <= 1:
+            raise ValueError(f"overlap_iou, min_inside and drift_iou must be in (0, 1], unseen_iou in [0, 1), got "
+                             f"{self.overlap_iou}, {self.min_inside}, {self.drift_iou}, {self.unseen_iou}")
+        if not math.isfinite(self.unseen_score) or not math.isfinite(self.drift_score):
+            raise ValueError(f"unseen_score and drift_score must be finite scores, got {self.unseen_score}, "
+                             f"{self.drift_score}")
         if self.history < 1 or self.max_queued < 1 or self.max_held < 1 or self.min_box_px < 0 or self.unseen_asks < 1:
             raise ValueError("history, max_queued, max_held and unseen_asks must be >= 1, min_box_px >= 0")
         if not re.fullmatch(r"[a-z]+", self.algorithm):
@@ -223,7 +234,30 @@ def unseen_boxes(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str
     return out & (iou(np.asarray(boxes, np.float32).reshape(-1, 4), held).max(axis=1) <= max_iou)
 
 
-def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: float, unseen: int = 0) -> str | None:
+def drifted_tracks(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str], scores: np.ndarray,
+                   min_score: float, min_iou: float) -> np.ndarray:
+    """Bool [K] over the tracks of ``tracks``: track k holds, the detector boxes (``boxes`` [N, 4] xyxy pixels,
+    ``labels`` [N], ``scores`` [N]) of its label scoring at least ``min_score`` include one that overlaps the
+    track's box (IoU > 0), and none of those overlaps it by ``min_iou`` or more. A box of its label elsewhere
+    (a look-alike named wrongly) says nothing of the track and is not counted."""
+    if tracks is None or len(tracks.labels) == 0:
+        return np.zeros(0, bool)
+    b = np.asarray(boxes, np.float32).reshape(-1, 4)
+    sure = np.asarray(scores, np.float64).reshape(-1) >= min_score
+    out = np.zeros(len(tracks.labels), bool)
+    if not sure.any():
+        return out
+    m = iou(tracks.boxes, b)  # [K, N]
+    for k, lab in enumerate(tracks.labels):
+        same = sure & np.array([lb == lab for lb in labels], bool)
+        near = m[k][same]
+        near = near[near > 0]
+        out[k] = not tracks.failed[k] and len(near) > 0 and near.max() < min_iou
+    return out
+
+
+def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: float, unseen: int = 0,
+                  drifted: int = 0) -> str | None:
     """Why the tracks of one frame may not answer an ask (one of :data:`CAUSES`), or None when they may.
 
     Args:
@@ -231,6 +265,7 @@ def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: floa
         overlap_iou: IoU above which two boxes of different labels overlap too much.
         max_time: seconds of track age beyond which they are too old.
         unseen: how many of the ask's detector boxes no track covers (:func:`unseen_boxes`).
+        drifted: how many tracks the detector's boxes of their label contradict (:func:`drifted_tracks`).
     """
     if tracks is None or len(tracks.labels) == 0:
         return "no_tracks"
@@ -243,6 +278,8 @@ def quality_cause(tracks: FrameTracks | None, overlap_iou: float, max_time: floa
         return "overlap"
     if tracks.age > max_time:
         return "too_old"
+    if drifted:
+        return "drift"
     if unseen:
         return "unseen"
     return None
@@ -481,7 +518,9 @@ class AnnotationTracker:
         unseen = self._persistent(unseen_boxes(frame, ask.boxes, ask.labels, ask.scores, cfg.unseen_score,
                                                cfg.unseen_iou, self.refuted) if cfg.check_unseen
                                   else np.zeros(len(ask.boxes), bool), ask.labels)
-        cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()))
+        drifted = (drifted_tracks(frame, ask.boxes, ask.labels, ask.scores, cfg.drift_score, cfg.drift_iou)
+                   if cfg.check_drift else np.zeros(0, bool))
+        cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()), int(drifted.sum()))
         if cause is None:
             assert frame is not None
             self.counts["answered_by_tracker"] += 1
@@ -634,4 +673,4 @@ def image_of(msg: Image) -> np.ndarray | None:
 
 
 __all__ = ["AnnotationTracker", "TrackerConfig", "Actions", "FrameTracks", "CAUSES",
-           "quality_cause", "unseen_boxes", "check_boxes", "image_of"]
+           "quality_cause", "unseen_boxes", "drifted_tracks", "check_boxes", "image_of"]
