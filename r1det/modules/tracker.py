@@ -79,7 +79,8 @@ class TrackerModule(Module):
         "stats": "asks answered by the tracker, sent to a human (by cause), drops (JSON)",
     }
     SETTINGS = ("max_time", "overlap_iou", "human_timeout", "hold_timeout", "min_box_px", "min_inside",
-                "check_unseen", "unseen_score", "unseen_iou", "unseen_asks", "algorithm")
+                "check_unseen", "unseen_score", "unseen_iou", "unseen_asks", "check_drift", "drift_score",
+                "drift_iou", "algorithm")
 
     @classmethod
     def ports(cls, cfg: TrackerModuleConfig) -> tuple[PortSpec, ...]:
@@ -95,7 +96,7 @@ class TrackerModule(Module):
                      doc="to the detector: the tracker's answers (`annotator=tracker`) and the humans' "
                          "(with the asked frame attached)"),
             PortSpec("ask_out", cfg.ask_out, "out", AnnotationRequest, strict=True,
-                     doc="asks for a human, `reason` = no_tracks, track_failed, overlap, too_old or unseen"),
+                     doc="asks for a human, `reason` = no_tracks, track_failed, overlap, too_old, drift or unseen"),
             PortSpec("exploration_out", cfg.exploration, "out", Bottle, strict=True,
                      doc="`pause <cause>` when a human is asked, `resume` when no ask is pending any more"),
             PortSpec("withdraw_out", cfg.withdraw, "out", Bottle, strict=True,

@@ -20,9 +20,10 @@ holds, and otherwise forwarded to a human with one cause, checked in this order:
   a failed track stays failed until the next human answer;
 * ``overlap``: two boxes of different labels overlap with IoU > ``overlap_iou``;
 * ``too_old``: the tracks were initialised more than ``max_time`` seconds before frame ``s`` was tracked;
-* ``drift``: a holding track has drifted off its object: the ask has a box of the track's label scoring at
-  least ``drift_score`` that overlaps the track's box, and none of them overlaps it by ``drift_iou`` (IoU)
-  or more (MedianFlow's own check misses a box that slowly grows, shrinks or slides along a thin object);
+* ``drift``: a holding track has drifted off its object: the detector's box of its label (scoring at least
+  ``drift_score``) overlapped the human's box by ``drift_iou`` (IoU) or more on the answered frame, and on
+  frame ``s`` the ask's boxes of that label overlap the track's box, none by ``drift_iou`` (MedianFlow's own
+  check misses a box that slowly grows, shrinks or slides along a thin object);
 * ``unseen``: the detector sees an object the tracks lack: a box of the ask scoring at least
   ``unseen_score``, of a label no holding track has, overlapping no holding track by more than
   ``unseen_iou`` (an object that came into view after the human's answer). A label a human left out of an
@@ -99,9 +100,10 @@ class TrackerConfig:
             human (cause ``unseen``).
         unseen_asks: how many asks in a row such a box's label must be unseen in before the human is asked
             (a wrong name on a distractor flickers from label to label; an object that came into view keeps it).
-        check_drift: whether a holding track that the detector's box of its label overlaps by less than
-            ``drift_iou`` (IoU, of the ask's boxes scoring at least ``drift_score`` that overlap it at all)
-            sends the ask to a human (cause ``drift``).
+        check_drift: whether a track that has drifted (:func:`drifted_tracks`: the detector's box of its label,
+            scoring at least ``drift_score``, agreed with the human's by IoU ``drift_iou`` and now overlaps the
+            track by less) sends the ask to a human (cause ``drift``). Off by default: on seed 2 it lifted the
+            tracker's box mAP from 0.959 to 0.972 for one more human image per group (docs/tracker.md).
     """
 
     algorithm: str = "medianflow"
@@ -118,7 +120,7 @@ class TrackerConfig:
     unseen_score: float = 0.3
     unseen_iou: float = 0.3
     unseen_asks: int = 3
-    check_drift: bool = True
+    check_drift: bool = False
     drift_score: float = 0.5
     drift_iou: float = 0.5
 
@@ -192,6 +194,8 @@ class FrameTracks:
         labels: K labels.
         failed: bool [K], True for a track that failed on this frame or before.
         age: seconds from the human answer that started these tracks to the tracking of this frame.
+        agreed: bool [K], True for a track whose human box the detector's box of its label agreed with on the
+            answered frame (:func:`drifted_tracks` checks only these); None: all of them.
     """
 
     seq: int
@@ -199,6 +203,7 @@ class FrameTracks:
     labels: list[str]
     failed: np.ndarray
     age: float
+    agreed: np.ndarray | None = None
 
 
 @dataclass
@@ -207,6 +212,7 @@ class _Track:
     track: Track
     box: np.ndarray       # float64 [4], clipped
     failed: bool = False
+    agreed: bool = True   # the detector's box of this label agreed with the human's on the answered frame
 
 
 @dataclass
@@ -234,25 +240,44 @@ def unseen_boxes(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str
     return out & (iou(np.asarray(boxes, np.float32).reshape(-1, 4), held).max(axis=1) <= max_iou)
 
 
+def agreeing(boxes: np.ndarray, labels: list[str], det_boxes: np.ndarray, det_labels: list[str],
+             det_scores: np.ndarray, min_score: float, min_iou: float) -> np.ndarray:
+    """Bool [K]: box k (``boxes`` [K, 4] xyxy pixels, ``labels`` [K]) has a detector box of its label
+    (``det_boxes`` [N, 4], ``det_labels`` [N], ``det_scores`` [N]) scoring at least ``min_score`` that overlaps
+    it by ``min_iou`` (IoU) or more."""
+    b = np.asarray(boxes, np.float32).reshape(-1, 4)
+    d = np.asarray(det_boxes, np.float32).reshape(-1, 4)
+    if len(b) == 0 or len(d) == 0:
+        return np.zeros(len(b), bool)
+    ok = (iou(b, d) >= min_iou) & (np.asarray(det_scores, np.float64).reshape(1, -1) >= min_score)
+    ok &= np.asarray(labels, dtype=object)[:, None] == np.asarray(det_labels, dtype=object)[None, :]
+    return ok.any(axis=1)
+
+
 def drifted_tracks(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str], scores: np.ndarray,
                    min_score: float, min_iou: float) -> np.ndarray:
-    """Bool [K] over the tracks of ``tracks``: track k holds, the detector boxes (``boxes`` [N, 4] xyxy pixels,
-    ``labels`` [N], ``scores`` [N]) of its label scoring at least ``min_score`` include one that overlaps the
-    track's box (IoU > 0), and none of those overlaps it by ``min_iou`` or more. A box of its label elsewhere
-    (a look-alike named wrongly) says nothing of the track and is not counted."""
+    """Int [K] over the tracks of ``tracks``: for track k, the index of the detector box (``boxes`` [N, 4] xyxy
+    pixels, ``labels`` [N], ``scores`` [N]) that says it drifted, else -1.
+
+    Track k drifted when it holds, the detector agreed with its human box (``tracks.agreed``, see
+    :func:`agreeing`), the boxes of its label scoring at least ``min_score`` include one that overlaps its box
+    (IoU > 0), and none of those overlaps it by ``min_iou`` or more; the index is the most overlapping of them.
+    A box of its label elsewhere (a look-alike named wrongly) says nothing of the track; nor does the detector
+    on an object whose box it drew otherwise than the human from the start (measured: without that condition
+    the check asked the human again and again on such objects, docs/tracker.md)."""
     if tracks is None or len(tracks.labels) == 0:
-        return np.zeros(0, bool)
+        return np.zeros(0, np.int64)
     b = np.asarray(boxes, np.float32).reshape(-1, 4)
     sure = np.asarray(scores, np.float64).reshape(-1) >= min_score
-    out = np.zeros(len(tracks.labels), bool)
+    out = np.full(len(tracks.labels), -1, np.int64)
     if not sure.any():
         return out
+    agreed = np.ones(len(tracks.labels), bool) if tracks.agreed is None else tracks.agreed
     m = iou(tracks.boxes, b)  # [K, N]
     for k, lab in enumerate(tracks.labels):
-        same = sure & np.array([lb == lab for lb in labels], bool)
-        near = m[k][same]
-        near = near[near > 0]
-        out[k] = not tracks.failed[k] and len(near) > 0 and near.max() < min_iou
+        near = np.flatnonzero(sure & np.array([lb == lab for lb in labels], bool) & (m[k] > 0))
+        if agreed[k] and not tracks.failed[k] and len(near) and m[k, near].max() < min_iou:
+            out[k] = near[np.argmax(m[k, near])]
     return out
 
 
@@ -439,7 +464,7 @@ class AnnotationTracker:
         self.tracked[seq] = FrameTracks(
             seq=seq, boxes=np.array([t.box for t in self.tracks], np.float32).reshape(-1, 4),
             labels=[t.label for t in self.tracks], failed=np.array([t.failed for t in self.tracks], bool),
-            age=self.clock() - self.init_time)
+            age=self.clock() - self.init_time, agreed=np.array([t.agreed for t in self.tracks], bool))
         while len(self.tracked) > self.config.history:
             self.tracked.popitem(last=False)
         self.last_tracked = seq
@@ -519,8 +544,8 @@ class AnnotationTracker:
                                                cfg.unseen_iou, self.refuted) if cfg.check_unseen
                                   else np.zeros(len(ask.boxes), bool), ask.labels)
         drifted = (drifted_tracks(frame, ask.boxes, ask.labels, ask.scores, cfg.drift_score, cfg.drift_iou)
-                   if cfg.check_drift else np.zeros(0, bool))
-        cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()), int(drifted.sum()))
+                   if cfg.check_drift else np.zeros(0, np.int64))
+        cause = quality_cause(frame, cfg.overlap_iou, cfg.max_time, int(unseen.sum()), int((drifted >= 0).sum()))
         if cause is None:
             assert frame is not None
             self.counts["answered_by_tracker"] += 1
@@ -530,7 +555,7 @@ class AnnotationTracker:
         self.counts["sent_to_human"] += 1
         self.counts[f"cause_{cause}"] += 1
         self.pending = _Pending(ask, cause, self.clock())
-        return Actions(asks=[self._human_ask(ask, frame, cause, unseen)], exploration=[["pause", cause]])
+        return Actions(asks=[self._human_ask(ask, frame, cause, unseen, drifted)], exploration=[["pause", cause]])
 
     def _persistent(self, unseen: np.ndarray, labels: list[str]) -> np.ndarray:
         """Bool [N]: the ``unseen`` boxes whose label was unseen in this ask and in the ``unseen_asks - 1``
@@ -542,12 +567,17 @@ class AnnotationTracker:
 
     @staticmethod
     def _human_ask(ask: AnnotationRequest, frame: FrameTracks | None, cause: str,
-                   unseen: np.ndarray) -> AnnotationRequest:
-        """The ask for a human: the frame, the best guess (the tracks that hold and the detector's boxes
-        they do not cover (``unseen``, bool [N] over the ask's boxes), else the detector's)."""
+                   unseen: np.ndarray, drifted: np.ndarray) -> AnnotationRequest:
+        """The ask for a human: the frame, the best guess (the tracks that hold, a drifted one replaced by the
+        detector's box that says so (``drifted``, int [K], :func:`drifted_tracks`), and the detector's boxes
+        they do not cover (``unseen``, bool [N] over the ask's boxes); else the detector's)."""
         if frame is not None and (~frame.failed).any():
             ok = ~frame.failed
-            boxes = np.concatenate([frame.boxes[ok], ask.boxes[unseen]])
+            tracked = frame.boxes.copy()
+            for k, n in enumerate(drifted):
+                if n >= 0:
+                    tracked[k] = ask.boxes[n]
+            boxes = np.concatenate([tracked[ok], ask.boxes[unseen]])
             labels = [lab for lab, k in zip(frame.labels, ok) if k] + [lab for lab, u in zip(ask.labels, unseen) if u]
             scores = np.concatenate([np.ones(int(ok.sum()), np.float32), ask.scores[unseen]])
         else:
@@ -582,18 +612,23 @@ class AnnotationTracker:
         self.refuted |= {lab for lab, s in zip(p.ask.labels, p.ask.scores)
                          if s >= self.config.unseen_score} - set(reply.labels)
         self.unseen_streak = {}
-        self._initialise(p.ask.seq, img.data, boxes, list(reply.labels))
+        cfg = self.config
+        agreed = agreeing(boxes, list(reply.labels), p.ask.boxes, p.ask.labels, p.ask.scores, cfg.drift_score,
+                          cfg.drift_iou)
+        self._initialise(p.ask.seq, img.data, boxes, list(reply.labels), agreed)
         actions = Actions(annotations=[Annotation(seq=p.ask.seq, stamp=p.ask.stamp, request_id=p.ask.request_id,
                                                   image_seq=p.ask.seq, boxes=boxes, labels=list(reply.labels),
                                                   annotator=reply.annotator, image=img)])
         return actions.extend(self._after_human())
 
-    def _initialise(self, seq: int, image: np.ndarray, boxes: np.ndarray, labels: list[str]) -> None:
-        """New tracks on frame ``seq``; the kept frames after it are tracked again with them."""
+    def _initialise(self, seq: int, image: np.ndarray, boxes: np.ndarray, labels: list[str],
+                    agreed: np.ndarray) -> None:
+        """New tracks on frame ``seq`` (``agreed`` bool [K], :func:`agreeing`); the kept frames after it are
+        tracked again with them."""
         h, w = image.shape[:2]
         self.tracks = []
-        for box, label in zip(boxes, labels):
-            t = _Track(label, self.track_factory(self.config.algorithm), box.astype(np.float64))
+        for box, label, ok in zip(boxes, labels, agreed):
+            t = _Track(label, self.track_factory(self.config.algorithm), box.astype(np.float64), agreed=bool(ok))
             t.failed = not t.track.init(image, box) or not self._box_holds(box.astype(np.float64), w, h)
             self.tracks.append(t)
         self.init_time, self.init_seq = self.clock(), seq
@@ -673,4 +708,4 @@ def image_of(msg: Image) -> np.ndarray | None:
 
 
 __all__ = ["AnnotationTracker", "TrackerConfig", "Actions", "FrameTracks", "CAUSES",
-           "quality_cause", "unseen_boxes", "drifted_tracks", "check_boxes", "image_of"]
+           "quality_cause", "unseen_boxes", "drifted_tracks", "agreeing", "check_boxes", "image_of"]

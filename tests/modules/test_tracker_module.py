@@ -75,7 +75,8 @@ def test_tracker_process_asks_a_human_then_answers_itself(procs, node):
 
     stats = rpc.ask("stats")
     assert stats["asks"] == 2 and stats["answered_by_tracker"] == 1 and stats["sent_to_human"] == 1
-    assert stats["by_cause"] == {"no_tracks": 1, "track_failed": 0, "overlap": 0, "too_old": 0, "unseen": 0}
+    assert stats["by_cause"] == {"no_tracks": 1, "track_failed": 0, "overlap": 0, "too_old": 0, "drift": 0,
+                                  "unseen": 0}
     assert stats["human_answers"] == 1 and stats["frames_tracked"] == 6 and stats["tracks"] == 2
     assert stats["dropped"] == {"reply_unknown": 1, "reply_bad": 1}
     assert rpc.call("max_time 5") == "ok max_time = 5.0" and rpc.ask("get max_time") == 5.0

@@ -214,6 +214,8 @@ def test_quality_cause_order_and_empty_input():
     assert quality_cause(ft(both, ["a", "a"], [False, False], 5), 0.7, 20) is None
     assert quality_cause(ft(both, ["a", "a"], [False, False], 30), 0.7, 20, unseen=1) == "too_old"
     assert quality_cause(ft(both, ["a", "a"], [False, False], 5), 0.7, 20, unseen=1) == "unseen"
+    assert quality_cause(ft(both, ["a", "a"], [False, False], 30), 0.7, 20, drifted=1) == "too_old"
+    assert quality_cause(ft(both, ["a", "a"], [False, False], 5), 0.7, 20, unseen=1, drifted=1) == "drift"
 
 
 def test_a_sure_detector_box_no_track_covers_asks_a_human_with_it_in_the_guess(clock):
@@ -292,6 +294,55 @@ def test_check_unseen_false_turns_the_check_off_and_a_score_must_be_finite(clock
         TrackerConfig(unseen_score=float("nan"))
     with pytest.raises(ValueError, match="unseen_iou"):
         TrackerConfig(unseen_iou=1.0)
+
+
+def started_agreeing(clock, first_shift: float = 3, **cfg) -> AnnotationTracker:
+    """A tracker started on frame 0 by a human whose mug_1 box the detector's sure box on that frame
+    overlapped (shifted ``first_shift`` px: 3 agrees, 25 does not)."""
+    tr = make(clock, **{"check_unseen": False, "check_drift": True, **cfg})
+    tr.on_frame(0, scene(0))
+    first = AnnotationRequest(seq=0, stamp=0.0, request_id="ws-0", image=Image.rgb(scene(0), seq=0),
+                              boxes=truth(0)[:1] + np.float32([first_shift, 0, first_shift, 0]), labels=["mug_1"],
+                              scores=[0.6], reason="x")
+    assert tr.on_ask(first).asks[0].reason == "no_tracks"
+    tr.on_reply(answer(first))
+    return tr
+
+
+@pytest.mark.parametrize("label, score, shift, first_shift, answered", [
+    ("mug_1", 0.6, 25, 3, False),    # a sure box of the track's label, overlapping it by IoU 0.23: drifted
+    ("mug_1", 0.4, 25, 3, True),     # not sure enough
+    ("mug_1", 0.6, 5, 3, True),      # IoU 0.78: on the track
+    ("mug_1", 0.6, 200, 3, True),    # not overlapping: a look-alike elsewhere says nothing of the track
+    ("book_2", 0.6, 25, 3, True),    # another label: not this track's object
+    ("mug_1", 0.6, 25, 25, True),    # the detector drew this object otherwise than the human from the start
+])
+def test_a_sure_detector_box_of_the_tracks_label_off_its_box_asks_a_human(clock, label, score, shift, first_shift,
+                                                                          answered):
+    tr = started_agreeing(clock, first_shift)
+    tr.on_frame(1, scene(1))
+    box = np.minimum(truth(1)[:1] + np.float32([shift, 0, shift, 0]), W - 1)
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      boxes=box, labels=[label], scores=[score], reason="x"))
+    assert bool(out.annotations) is answered and bool(out.asks) is not answered
+    if not answered:
+        guess = out.asks[0]
+        assert guess.reason == "drift" and tr.stats()["by_cause"]["drift"] == 1
+        assert guess.labels == LABELS and np.allclose(guess.boxes[0], box[0])  # the detector's box in the guess
+        assert iou(guess.boxes[1:], truth(1)[1:])[0, 0] > 0.8                    # the other track's own box
+
+
+def test_check_drift_false_turns_the_drift_check_off_and_its_settings_are_checked(clock):
+    tr = started_agreeing(clock, check_drift=False)
+    tr.on_frame(1, scene(1))
+    out = tr.on_ask(AnnotationRequest(seq=1, stamp=1.0, request_id="ws-1", image=Image.rgb(scene(1), seq=1),
+                                      boxes=truth(1)[:1] + np.float32([25, 0, 25, 0]), labels=["mug_1"],
+                                      scores=[0.9], reason="x"))
+    assert out.annotations and not out.asks
+    with pytest.raises(ValueError, match="drift_iou"):
+        TrackerConfig(drift_iou=0.0)
+    with pytest.raises(ValueError, match="drift_score"):
+        TrackerConfig(drift_score=float("inf"))
 
 
 # ---------------------------------------------------------------- one human ask at a time
