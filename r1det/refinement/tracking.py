@@ -251,7 +251,7 @@ def agreeing(boxes: np.ndarray, labels: list[str], det_boxes: np.ndarray, det_la
         return np.zeros(len(b), bool)
     ok = (iou(b, d) >= min_iou) & (np.asarray(det_scores, np.float64).reshape(1, -1) >= min_score)
     ok &= np.asarray(labels, dtype=object)[:, None] == np.asarray(det_labels, dtype=object)[None, :]
-    return ok.any(axis=1)
+    return np.asarray(ok.any(axis=1), bool)
 
 
 def drifted_tracks(tracks: FrameTracks | None, boxes: np.ndarray, labels: list[str], scores: np.ndarray,
