@@ -1,6 +1,6 @@
 """The annotation tracker: propagates a human's boxes to the next frames and decides when to ask again.
 
-Why one file of 570 lines: the policies below (quality causes, the one pending human ask, queued and held
+Why one file of 710 lines: the policies below (quality causes, the one pending human ask, queued and held
 asks, re-tracking the kept frames after an answer) act on the same tracks and frame history, in one order.
 
 The paper's *Annotations tracker* (there Re3; here OpenCV's single-object trackers, one per box, see
