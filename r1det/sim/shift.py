@@ -11,7 +11,7 @@ viewpoint  the objects stand 0.55-0.9 m from the head camera, which looks down o
            they were 0.5-0.7 m away and seen from the front (:data:`FAR_AREA`)
 poses      objects lie on their side, stand upside down or face down, and face any way: poses the
            teacher's hand never showed (:func:`table_pose`)
-clutter    objects touch and partly hide each other (clustered layout), and 2-3 distractors that are
+clutter    objects touch and partly hide each other (clustered layout), and 1-2 distractors that are
            not test objects share the table: pre-training instances, half of them look-alikes of a
            category on the table (:func:`pick_distractors`)
 room       the light's colour, intensity and direction, the table surface and the walls' colours
@@ -43,7 +43,7 @@ FAR_AREA = TableArea(x=(0.56, 0.94), y_half_near=0.18, y_slope=0.5)
 FAR_NECK_PITCH = 0.46
 
 #: Distractors on a cluttered table: how many (inclusive range), and the share that are look-alikes.
-DISTRACTORS = (2, 3)
+DISTRACTORS = (1, 2)
 LOOKALIKE_SHARE = 0.5
 
 #: Stable resting poses per category besides upright: "side" (lying on its side), "upside_down",
@@ -105,8 +105,7 @@ def rotated_half_extents(rot: np.ndarray, half_extents: Sequence[float]) -> np.n
 
 
 def pick_distractors(catalog: Catalog, objects: Sequence[str], rng: np.random.Generator) -> list[str]:
-    """Pre-training instances to put beside ``objects``: 2-3 (:data:`DISTRACTORS`), about half of them of a
-    category on the table.
+    """Pre-training instances to put beside ``objects``: 1-2, about half of them of a category on the table.
 
     Returns:
         instance names, none of them a test object or in ``objects``.

@@ -8,7 +8,7 @@ import pytest
 
 from r1det.sim import SimConfig, Simulator
 from r1det.sim.layout import NEAR_AREA
-from r1det.sim.shift import DISTRACTORS, FAR_AREA, SHIFT_FACTORS, check_factors, poses_of
+from r1det.sim.shift import FAR_AREA, SHIFT_FACTORS, check_factors, poses_of
 from r1det.sim.simulator import TABLE_NECK_PITCH
 from r1det.sim.world import TABLE_TOP_Z
 
@@ -89,7 +89,7 @@ def test_clutter_adds_distractors_without_boxes_and_objects_touch(sim):
     lookalikes = total = touching = overlapping = 0
     for g, a in SCENES:
         info = sim.scene_table(g, a, shift=("clutter",))
-        assert DISTRACTORS[0] <= len(info.distractors) <= DISTRACTORS[1] and set(info.distractors) <= pretrain
+        assert 1 <= len(info.distractors) <= 2 and set(info.distractors) <= pretrain
         categories = {sim.catalog.get(n).category for n in info.objects}
         lookalikes += sum(sim.catalog.get(n).category in categories for n in info.distractors)
         total += len(info.distractors)
