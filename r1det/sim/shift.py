@@ -105,7 +105,8 @@ def rotated_half_extents(rot: np.ndarray, half_extents: Sequence[float]) -> np.n
 
 
 def pick_distractors(catalog: Catalog, objects: Sequence[str], rng: np.random.Generator) -> list[str]:
-    """Pre-training instances to put beside ``objects``: 1-2, about half of them of a category on the table.
+    """Pre-training instances to put beside ``objects``: as many as :data:`DISTRACTORS` allows, about half of them
+    of a category on the table.
 
     Returns:
         instance names, none of them a test object or in ``objects``.
