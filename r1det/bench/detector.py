@@ -15,8 +15,9 @@ One run on this machine measures (DESIGN.md §8, issue 4):
    paper's Table I; a frame's detections count for the classes in its ground truth).
 3. Inference frames per second at 320x240, image in, ``OnlineDetector.predict`` out.
 4. The baseline: torchvision Faster R-CNN with the same backbone weights, fine-tuned end to end on the
-   same frames and boxes (see ``detector_baseline``), evaluated on the same held-out frames: time to reach
-   FALKON's mAP, or its best mAP within the budget, and the ratio to FALKON's training time.
+   same frames and boxes (see ``detector_baseline``) for its whole budget, evaluated on the same held-out
+   frames: its best mAP within the budget (FALKON's should be at most 0.03 below it), the time it took to reach
+   FALKON's mAP, and the ratio to FALKON's training time.
 
 Prints a table (measure, value, target, pass/fail), writes JSON and a PNG figure next to it.
 """
@@ -45,7 +46,7 @@ from r1det.bench.detector_baseline import BaselineConfig, finetune, last_miss, t
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, TableSpec, handheld_frames, table_frames
 from r1det.bench.detector_eval import above, predict_online, score, top1_breakdown
-from r1det.bench.detector_report import TARGETS, format_table, plot_report, speedup_verdict, table_rows
+from r1det.bench.detector_report import TARGETS, format_table, map_gap_target, plot_report, speedup_verdict, table_rows
 from r1det.detection.offline.extractor import ExtractorConfig, FeatureExtractor, shipped_weights_path
 from r1det.detection.online.config import OnlineDetectorConfig
 from r1det.detection.online.detector import OnlineDetector
@@ -69,6 +70,9 @@ class DetectorBenchConfig:
         steps_between: simulator steps (1/30 s) between two hand-held renders.
         baseline_minutes: the baseline's training budget (iterations only). baseline_epochs: 0 = no cap.
         baseline_evals: evaluations spread over the budget (besides epoch ends and the end).
+        baseline_until_falkon: stop the baseline at its first evaluation that reaches FALKON's hand-held mAP
+            (faster; then its best mAP is not the best it reaches within the budget, which the accuracy
+            target needs, so that target reads "n/a").
         eval_incremental: also score the model as it is after the 21 ``train`` calls, before ``retrain``.
         threads: torch CPU threads.
         test_proposals: RoIs per test image (0: the extractor's default).
@@ -85,6 +89,7 @@ class DetectorBenchConfig:
     baseline_epochs: int = 0
     baseline_evals: int = 5
     baseline_trainable_from: int = 8
+    baseline_until_falkon: bool = False
     eval_incremental: bool = True
     threads: int = 2
     test_proposals: int = 0
@@ -259,9 +264,11 @@ def inference_speed(detector: OnlineDetector, extractor: FeatureExtractor, image
 
 def run_baseline(extractor: FeatureExtractor, frames: BenchFrames, config: DetectorBenchConfig,
                  falkon_map: float) -> dict[str, Any]:
-    """Fine-tune the Faster R-CNN baseline until it reaches ``falkon_map`` or its budget runs out."""
+    """Fine-tune the Faster R-CNN baseline for its whole budget (or until it reaches ``falkon_map`` with
+    ``config.baseline_until_falkon``)."""
     bcfg = BaselineConfig(budget_s=60.0 * config.baseline_minutes, max_epochs=config.baseline_epochs,
-                          evals=config.baseline_evals, target_map=falkon_map, seed=config.seed,
+                          evals=config.baseline_evals, seed=config.seed,
+                          target_map=falkon_map if config.baseline_until_falkon else None,
                           trainable_from=config.baseline_trainable_from)
 
     def baseline_score(dets):
@@ -306,6 +313,7 @@ def speedup_and_targets(timing: dict[str, Any], online: dict[str, Any], inferenc
         "fps": {"value": fps, "target": f">= {TARGETS['fps']}", "pass": fps >= TARGETS["fps"]},
         "speedup": {"value": ratio, "target": f">= {TARGETS['speedup']} at equal or better mAP",
                     "pass": verdict == "pass", "verdict": verdict},
+        "map_gap": map_gap_target(hand, baseline),
     }
     return speedup, targets
 
@@ -376,6 +384,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--baseline-minutes", type=float, default=None, help="baseline training budget in minutes")
     g.add_argument("--baseline-epochs", type=int, default=None, help="cap on baseline epochs (0: none)")
     g.add_argument("--baseline-evals", type=int, default=None, help="baseline evaluations within the budget")
+    g.add_argument("--baseline-until-falkon", action="store_true",
+                   help="stop the baseline once it reaches FALKON's mAP (faster; no accuracy verdict)")
     g.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 2)")
     g.add_argument("--test-proposals", type=int, default=None,
                    help="RoIs per test image (default: the extractor's, 100)")
@@ -389,6 +399,8 @@ def _config(a: argparse.Namespace) -> DetectorBenchConfig:
              "test_proposals": "test_proposals"}
     overrides = {field: getattr(a, arg) for arg, field in names.items() if getattr(a, arg) is not None}
     overrides["seed"] = a.seed
+    if a.baseline_until_falkon:
+        overrides["baseline_until_falkon"] = True
     return DetectorBenchConfig.quick(**overrides) if a.quick else DetectorBenchConfig(**overrides)
 
 

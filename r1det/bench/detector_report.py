@@ -11,10 +11,23 @@ import matplotlib
 matplotlib.use("Agg")  # headless machines: no display
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["TARGETS", "speedup_verdict", "table_rows", "format_table", "plot_report"]
+__all__ = ["TARGETS", "speedup_verdict", "map_gap_target", "table_rows", "format_table", "plot_report"]
 
-#: The issue's targets.
-TARGETS = {"add_class_s": 3.0, "handheld_map": 0.80, "fps": 15.0, "speedup": 20.0}
+#: The issues' targets: the on-line detector's (issue 4), and ``map_gap``, how far FALKON's hand-held mAP may
+#: stay below the best the fine-tuned baseline reaches within its budget (issue 15).
+TARGETS = {"add_class_s": 3.0, "handheld_map": 0.80, "fps": 15.0, "speedup": 20.0, "map_gap": 0.03}
+
+
+def map_gap_target(falkon_map: float, baseline: Mapping[str, Any]) -> dict[str, Any]:
+    """The accuracy target: ``baseline["best_map"] - falkon_map <= TARGETS["map_gap"]``.
+
+    Only a baseline that trained for its whole budget (or to its epoch cap) gives the best it reaches; one stopped
+    at FALKON's mAP (``--baseline-until-falkon``) gives verdict "n/a" and ``pass`` False.
+    """
+    gap = float(baseline["best_map"]) - falkon_map
+    verdict = "n/a" if baseline["stopped_because"] == "target reached" else \
+        "pass" if gap <= TARGETS["map_gap"] else "fail"
+    return {"value": gap, "target": f"<= {TARGETS['map_gap']}", "pass": verdict == "pass", "verdict": verdict}
 
 
 def speedup_verdict(baseline_reach_s: float | None, baseline_miss_s: float, budget_s: float,
@@ -45,6 +58,11 @@ def speedup_verdict(baseline_reach_s: float | None, baseline_miss_s: float, budg
         raise ValueError(f"the last miss ({baseline_miss_s} s) must come before the reach ({baseline_reach_s} s)")
     high, low = baseline_reach_s / falkon_s, baseline_miss_s / falkon_s
     return high, low, False, "pass" if low >= target else "fail" if high < target else "n/a"
+
+
+def _best_point(baseline: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The baseline's first evaluation with its best mAP."""
+    return max(baseline["curve"], key=lambda p: (p["map"], -p["train_s"]))
 
 
 def _pf(ok: bool) -> str:
@@ -82,7 +100,12 @@ def table_rows(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
         ("  of which extractor / classifiers+NMS+RLS (medians)",
          f"{1000 * r['inference']['extract_s_per_frame']:.0f} / "
          f"{1000 * r['inference']['classify_nms_refine_s_per_frame']:.0f} ms/frame", "", ""),
-        ("baseline best held-out mAP", f"{base['best_map']:.3f} in {base['train_s']:.0f} s", "", ""),
+        ("baseline best held-out mAP",
+         f"{base['best_map']:.3f} at {_best_point(base)['train_s']:.0f} s (of {base['train_s']:.0f} s trained)",
+         "", ""),
+        ("  FALKON's mAP below it", f"{r['targets']['map_gap']['value']:+.3f}"
+         + (" (baseline stopped at FALKON's mAP)" if base["stopped_because"] == "target reached" else ""),
+         f"≤ {TARGETS['map_gap']:g}", r["targets"]["map_gap"]["verdict"]),
         ("baseline time to FALKON's mAP",
          "not reached" if reach is None else f"{base['last_miss_s']:.0f}-{reach:.0f} s (between evaluations)",
          f"budget {base['budget_s']:.0f} s", ""),
@@ -128,6 +151,8 @@ def plot_report(r: Mapping[str, Any], out_png: str | os.PathLike[str]) -> None:
     ax_curve.plot([t["train_all_s"] + t["extract_train_s"]], [100 * on["handheld_map"]], "rs", markersize=8,
                   fillstyle="none", label="FALKON, training + feature extraction")
     ax_curve.axhline(100 * on["handheld_map"], color="r", lw=0.8, ls="--")
+    ax_curve.axhline(100 * (base["best_map"] - TARGETS["map_gap"]), color="C0", lw=0.8, ls="-.",
+                     label=f"baseline's best - {TARGETS['map_gap']:g} (FALKON's accuracy target)")
     ax_curve.axvline(base["budget_s"], color="0.5", lw=0.8, ls=":", label="baseline budget")
     ax_curve.set_xscale("log")
     ax_curve.set_xlabel("training time (s, this machine)")

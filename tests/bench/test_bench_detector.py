@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import torch
 
-from r1det.bench.detector import DetectorBenchConfig, main
+from r1det.bench.detector import DetectorBenchConfig, _config, _parser, main
 from r1det.bench.detector_baseline import BaselineConfig, CurvePoint, PartlyTrainableTrunk, last_miss, time_to_reach
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, frames_per_motion
 from r1det.bench.detector_eval import above, found_boxes, keep_labels, label_errors, score, top1_breakdown
-from r1det.bench.detector_report import speedup_verdict
+from r1det.bench.detector_report import map_gap_target, speedup_verdict
 from r1det.detection.offline.extractor import FeatureExtractor
 from r1det.detection.pretrain.data import LabelledFrame, synthetic_frames
 
@@ -74,7 +74,7 @@ def test_tiny_run_writes_every_field_with_sane_values(weights, tmp_path, capsys)
     assert curve and all(0.0 <= p["map"] <= 1.0 for p in curve)
     assert [p["iterations"] for p in curve] == sorted(p["iterations"] for p in curve)
     assert curve[-1]["epoch"] == pytest.approx(1.0) and curve[-1]["iterations"] == 3  # 10 frames, batches of 4
-    assert b["stopped_because"] in ("max epochs", "target reached")
+    assert b["stopped_because"] == "max epochs"  # the whole budget (here the epoch cap), not FALKON's mAP
     assert b["best_map"] == max(p["map"] for p in curve)
     assert 0 < b["trainable_parameters"] < b["total_parameters"]
 
@@ -88,13 +88,15 @@ def test_tiny_run_writes_every_field_with_sane_values(weights, tmp_path, capsys)
         assert not sp["is_lower_bound"]
         assert sp["ratio"] == pytest.approx(b["time_to_reach_falkon_map_s"] / sp["falkon_s"])
         assert sp["ratio_low"] == pytest.approx(b["last_miss_s"] / sp["falkon_s"]) and sp["ratio_low"] <= sp["ratio"]
-    assert set(r["targets"]) == {"add_class_s", "handheld_map", "fps", "speedup"}
+    assert set(r["targets"]) == {"add_class_s", "handheld_map", "fps", "speedup", "map_gap"}
+    assert r["targets"]["map_gap"]["value"] == pytest.approx(b["best_map"] - on["handheld_map"])
     assert all(isinstance(v["pass"], bool) for v in r["targets"].values())
 
     with open(r["plot"], "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     printed = capsys.readouterr().out
     assert "pass/fail" in printed and "add one class" in printed and "speed-up baseline / FALKON" in printed
+    assert "FALKON's mAP below it" in printed
 
 
 # ----------------------------------------------------------------------------------------------- parts
@@ -204,6 +206,17 @@ def test_time_to_reach_and_speedup_verdict():
         speedup_verdict(10.0, 20.0, 300.0, 1.0)
 
 
+def test_map_gap_needs_a_baseline_that_trained_its_whole_budget():
+    full = {"best_map": 0.90, "stopped_because": "budget"}
+    assert map_gap_target(0.88, full)["verdict"] == "pass" and map_gap_target(0.88, full)["pass"]
+    assert map_gap_target(0.87, full)["value"] == pytest.approx(0.03)
+    assert map_gap_target(0.86, full) == {"value": pytest.approx(0.04), "target": "<= 0.03", "pass": False,
+                                          "verdict": "fail"}
+    assert map_gap_target(0.95, {**full, "stopped_because": "max epochs"})["verdict"] == "pass"
+    stopped = map_gap_target(0.88, {**full, "stopped_because": "target reached"})  # its best is unknown
+    assert stopped["verdict"] == "n/a" and not stopped["pass"]
+
+
 def test_partly_trainable_trunk_trains_only_the_last_blocks():
     trunk = PartlyTrainableTrunk(("s8", "s16", "s32"), trainable_from=11)
     out = trunk(torch.zeros(1, 3, 64, 96))
@@ -224,6 +237,8 @@ def test_configs_reject_bad_values():
     with pytest.raises(ValueError, match="train_frames"):
         DetectorBenchConfig.quick(train_frames=0)
     assert DetectorBenchConfig.quick().baseline_minutes < DetectorBenchConfig().baseline_minutes
+    assert not _config(_parser().parse_args([])).baseline_until_falkon  # the whole budget unless asked
+    assert _config(_parser().parse_args(["--quick", "--baseline-until-falkon"])).baseline_until_falkon
     with pytest.raises(ValueError, match="trainable_from"):
         BaselineConfig(trainable_from=17)
     with pytest.raises(ValueError, match="motions"):
