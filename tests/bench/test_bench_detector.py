@@ -63,7 +63,10 @@ def test_tiny_run_writes_every_field_with_sane_values(weights, tmp_path, capsys)
     assert set(on["handheld_top1"]) == {"correct", "right_label_bad_box", "wrong_label", "no_detection"}
     assert sum(on["handheld_top1"].values()) == pytest.approx(1.0)
     assert set(on["class_reports"]) == set(names)
-    assert all(rep["n_positives"] == 5 and rep["n_negatives"] > 0 for rep in on["class_reports"].values())
+    per_box = r["config"]["online_detector"]["minibootstrap"]["positives_per_box"]
+    # 5 GT boxes per class, and up to per_box proposals on each
+    assert all(5 <= rep["n_positives"] <= 5 * (1 + per_box) and rep["n_negatives"] > 0
+               for rep in on["class_reports"].values())
 
     inf = r["inference"]
     assert inf["fps"] > 0 and inf["frames"] == 3

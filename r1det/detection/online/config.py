@@ -104,6 +104,11 @@ class MinibootstrapConfig:
         hard_threshold: a negative of a new batch scoring above this joins the cache (hard).
         easy_threshold: a cached negative scoring below this is evicted (easy).
         negative_iou: a proposal is a negative when its IoU with every GT of the class is below this.
+        positive_iou: a proposal whose IoU with a GT box of the class is at least this is a positive beside the
+            GT boxes themselves (Fast R-CNN's foreground rule, 0.5); 1.0 turns it off: GT boxes only, as R-CNN's
+            SVMs and DESIGN §5 (docs/online_detection.md has the measurement that changed it).
+        positives_per_box: at most this many of those proposals per GT box, drawn at random (seeded), so that
+            the training set, and the time to add a class, stays bounded.
         falkon: the classifier trained at each step.
         seed: seed of batch shuffling and centre sampling.
     """
@@ -113,6 +118,8 @@ class MinibootstrapConfig:
     hard_threshold: float = -0.7
     easy_threshold: float = -0.9
     negative_iou: float = 0.3
+    positive_iou: float = 0.5
+    positives_per_box: int = 10
     falkon: FalkonConfig = field(default_factory=FalkonConfig)
     seed: int = 0
 
@@ -125,6 +132,9 @@ class MinibootstrapConfig:
             )
         if not 0.0 < self.negative_iou <= 1.0:
             raise ValueError(f"negative_iou is expected in (0, 1], got {self.negative_iou!r}")
+        _check_positive_int("positives_per_box", self.positives_per_box)
+        if not self.negative_iou <= self.positive_iou <= 1.0:
+            raise ValueError(f"positive_iou is expected in [negative_iou, 1], got {self.positive_iou!r}")
 
 
 @dataclass(frozen=True)

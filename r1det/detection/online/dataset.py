@@ -163,10 +163,25 @@ class DetectionDataset:
         self.frames = []
 
     # -- training samples -----------------------------------------------------------------------------
-    def positives(self, label: str) -> torch.Tensor:
-        """GT features of the class, Tensor[P, D] float32 (P may be 0)."""
-        # the membership test first: most frames lack the class, and gt_of builds a tensor
-        parts = [f.gt_features[f.gt_of(label)] for f in self.frames if label in f.gt_labels]
+    def positives(self, label: str, proposal_iou: float = 1.0, per_box: int = 0,
+                  generator: torch.Generator | None = None) -> torch.Tensor:
+        """GT features of the class, and with ``proposal_iou`` < 1 those of the proposals whose IoU with one of its
+        GT boxes is at least that: Tensor[P, D] float32 (P may be 0), each frame's GT rows first.
+
+        ``per_box`` > 0 keeps at most that many proposals per GT box of a frame, drawn with ``generator``.
+        """
+        parts = []
+        for f in self.frames:
+            if label not in f.gt_labels:  # the membership test first: most frames lack the class
+                continue
+            gt = f.gt_of(label)
+            parts.append(f.gt_features[gt])
+            if proposal_iou < 1.0:
+                idx, _ = match_regression_samples(f.proposals, f.gt_boxes[gt], proposal_iou)
+                cap = per_box * int(gt.numel())
+                if 0 < cap < idx.numel():
+                    idx = idx[torch.randperm(idx.numel(), generator=generator)[:cap].sort().values]
+                parts.append(f.features[idx])
         return torch.cat(parts).float() if parts else torch.zeros(0, self.feature_dim)
 
     def sample_negatives(self, label: str, n: int, iou_threshold: float, generator: torch.Generator) -> torch.Tensor:

@@ -285,10 +285,11 @@ class OnlineDetector:
         cfg = self.config
         seed = (cfg.minibootstrap.seed + zlib.crc32(label.encode())) % (2**31)
         mb_cfg = dataclasses.replace(cfg.minibootstrap, n_batches=n_batches, seed=seed)
-        positives = self._normalise(self.dataset.positives(label))
+        gen = torch.Generator().manual_seed(seed)
+        positives = self._normalise(self.dataset.positives(label, mb_cfg.positive_iou, mb_cfg.positives_per_box,
+                                                           gen))
         if positives.shape[0] == 0:
             raise ValueError(f"class {label!r} has no ground-truth box in the dataset")
-        gen = torch.Generator().manual_seed(seed)
         negatives = self._normalise(self.dataset.sample_negatives(label, n_batches * mb_cfg.batch_size,
                                                                   mb_cfg.negative_iou, gen))
         if negatives.shape[0] == 0:

@@ -49,6 +49,16 @@ def test_positives_and_labels(dataset):
     assert dataset.positives("zzz").shape == (0, D)
 
 
+def test_positives_can_include_the_proposals_on_a_gt_box(dataset):
+    # frame 0: proposals 0 and 1 (IoU 1, 0.81); frame 2: proposal 0 (IoU 0.95); each frame's GT row first
+    pos = dataset.positives("a", proposal_iou=0.8)
+    assert pos[:, 0].tolist() == [-1, 0, 1, -1, 200]
+    assert ids(dataset.positives("a", proposal_iou=0.9)) == {-1, 0, 200}
+    assert dataset.positives("a", proposal_iou=1.0).shape == (2, D)  # 1.0: the GT boxes only
+    capped = dataset.positives("a", proposal_iou=0.8, per_box=1, generator=torch.Generator().manual_seed(0))
+    assert capped[:3, 0].tolist()[0] == -1 and capped[1, 0] in (0, 1) and capped[2:, 0].tolist() == [-1, 200]
+
+
 def test_negatives_over_the_whole_dataset(dataset):
     gen = torch.Generator().manual_seed(0)
     neg = dataset.sample_negatives("a", 1000, 0.3, gen)

@@ -99,3 +99,7 @@ def test_errors():
         mb.fit(torch.zeros(3, D), torch.zeros(5, D + 1))
     with pytest.raises(ValueError, match="easy_threshold"):
         MinibootstrapConfig(hard_threshold=-1.0, easy_threshold=-0.5)
+    with pytest.raises(ValueError, match="positive_iou"):
+        MinibootstrapConfig(positive_iou=0.2)  # below negative_iou: a proposal would be both
+    with pytest.raises(ValueError, match="positive_iou"):
+        MinibootstrapConfig(positive_iou=1.5)

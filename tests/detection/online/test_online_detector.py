@@ -178,7 +178,11 @@ def test_refine_trains_self_labels_only_of_classes_another_annotation_names(dete
     with pytest.raises(ValueError, match="partial flags"):
         detector.prepare_refinement(samples, partial[:3])
     reports = detector.refine_prepared(frames)
-    assert [r.label for r in reports] == ["green"] and reports[0].n_positives == 6
+    assert [r.label for r in reports] == ["green"]
+    assert detector.dataset.positives("green").shape[0] == 6  # the 6 frames' boxes of green, self-labels included
+    mb = CONFIG.minibootstrap  # and the proposals on them
+    assert reports[0].n_positives == detector.dataset.positives("green", mb.positive_iou, mb.positives_per_box).shape[0]
+    assert 6 < reports[0].n_positives <= 6 * (1 + mb.positives_per_box)
     assert "yellow" not in detector.classes and "yellow" not in detector.dataset.labels()
     assert all(f.gt_labels == ["green", "yellow"] for f in frames[2:])  # the caller's frames unchanged
     assert [r.label for r in detector.refine_prepared(frames[2:], confirm_self_labels=False)] == ["green", "yellow"]
