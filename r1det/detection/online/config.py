@@ -119,7 +119,7 @@ class MinibootstrapConfig:
     easy_threshold: float = -0.9
     negative_iou: float = 0.3
     positive_iou: float = 0.5
-    positives_per_box: int = 10
+    positives_per_box: int = 4
     falkon: FalkonConfig = field(default_factory=FalkonConfig)
     seed: int = 0
 
