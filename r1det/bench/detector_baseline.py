@@ -83,13 +83,17 @@ class CurvePoint:
     map: float
 
 
+TARGET_REACHED = "target reached"
+"""``BaselineResult.stopped_because`` when training stopped at the target mAP (``--baseline-until-falkon``)."""
+
+
 @dataclass(frozen=True)
 class BaselineResult:
     curve: list[CurvePoint]
     ap_per_class: dict[str, float]  # of the best evaluation
     trainable_parameters: int
     total_parameters: int
-    stopped_because: str  # "target reached", "budget", "max epochs"
+    stopped_because: str  # TARGET_REACHED, "budget", "max epochs"
 
 
 class PartlyTrainableTrunk(EfficientNetLite0Backbone):
@@ -231,10 +235,10 @@ class _FineTuning:
                     if checkpoints and self.train_s >= checkpoints[0]:
                         checkpoints = [c for c in checkpoints if c > self.train_s]
                         if self.evaluate():
-                            return "target reached"
+                            return TARGET_REACHED
                 epoch += 1
                 if self.evaluate():
-                    return "target reached"
+                    return TARGET_REACHED
                 if cfg.max_epochs and epoch >= cfg.max_epochs:
                     return "max epochs"
 

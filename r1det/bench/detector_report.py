@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")  # headless machines: no display
 import matplotlib.pyplot as plt  # noqa: E402
 
+from r1det.bench.detector_baseline import TARGET_REACHED  # noqa: E402
+
 __all__ = ["TARGETS", "speedup_verdict", "map_gap_target", "table_rows", "format_table", "plot_report"]
 
 #: The issues' targets: the on-line detector's (issue 4), and ``map_gap``, how far FALKON's hand-held mAP may
@@ -25,7 +27,7 @@ def map_gap_target(falkon_map: float, baseline: Mapping[str, Any]) -> dict[str, 
     at FALKON's mAP (``--baseline-until-falkon``) gives verdict "n/a" and ``pass`` False.
     """
     gap = float(baseline["best_map"]) - falkon_map
-    verdict = "n/a" if baseline["stopped_because"] == "target reached" else \
+    verdict = "n/a" if baseline["stopped_because"] == TARGET_REACHED else \
         "pass" if gap <= TARGETS["map_gap"] else "fail"
     return {"value": gap, "target": f"<= {TARGETS['map_gap']}", "pass": verdict == "pass", "verdict": verdict}
 
@@ -104,7 +106,7 @@ def table_rows(r: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
          f"{base['best_map']:.3f} at {_best_point(base)['train_s']:.0f} s (of {base['train_s']:.0f} s trained)",
          "", ""),
         ("  FALKON's mAP below it", f"{r['targets']['map_gap']['value']:+.3f}"
-         + (" (baseline stopped at FALKON's mAP)" if base["stopped_because"] == "target reached" else ""),
+         + (" (baseline stopped at FALKON's mAP)" if base["stopped_because"] == TARGET_REACHED else ""),
          f"≤ {TARGETS['map_gap']:g}", r["targets"]["map_gap"]["verdict"]),
         ("baseline time to FALKON's mAP",
          "not reached" if reach is None else f"{base['last_miss_s']:.0f}-{reach:.0f} s (between evaluations)",

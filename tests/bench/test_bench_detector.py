@@ -13,7 +13,14 @@ import pytest
 import torch
 
 from r1det.bench.detector import DetectorBenchConfig, _config, _parser, main
-from r1det.bench.detector_baseline import BaselineConfig, CurvePoint, PartlyTrainableTrunk, last_miss, time_to_reach
+from r1det.bench.detector_baseline import (
+    TARGET_REACHED,
+    BaselineConfig,
+    CurvePoint,
+    PartlyTrainableTrunk,
+    last_miss,
+    time_to_reach,
+)
 from r1det.bench.detector_cache import CachedExtractor
 from r1det.bench.detector_data import HandheldSpec, frames_per_motion
 from r1det.bench.detector_eval import above, found_boxes, keep_labels, label_errors, score, top1_breakdown
@@ -216,7 +223,7 @@ def test_map_gap_needs_a_baseline_that_trained_its_whole_budget():
     assert map_gap_target(0.86, full) == {"value": pytest.approx(0.04), "target": "<= 0.03", "pass": False,
                                           "verdict": "fail"}
     assert map_gap_target(0.95, {**full, "stopped_because": "max epochs"})["verdict"] == "pass"
-    stopped = map_gap_target(0.88, {**full, "stopped_because": "target reached"})  # its best is unknown
+    stopped = map_gap_target(0.88, {**full, "stopped_because": TARGET_REACHED})  # its best is unknown
     assert stopped["verdict"] == "n/a" and not stopped["pass"]
 
 
