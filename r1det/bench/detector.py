@@ -278,8 +278,10 @@ def run_baseline(extractor: FeatureExtractor, frames: BenchFrames, config: Detec
     base = finetune(extractor.stage, frames.train, frames.heldout, frames.names, baseline_score, bcfg)
     return {
         "model": "torchvision FasterRCNN (r1det.bench.faster_rcnn.build_faster_rcnn)",
-        "init": "backbone: EfficientNet-Lite0 ImageNet weights; neck, RPN and box head: the shipped off-line "
-                "stage; box predictor: new (random)",
+        "init": "backbone: EfficientNet-Lite0 ImageNet weights" + (
+                    f", blocks of {'/'.join(extractor.stage.config.tuned_levels)} from the off-line stage"
+                    if extractor.stage.trunk_tail is not None else "")
+                + "; neck, RPN and box head: the off-line stage; box predictor: new (random)",
         "trainable": f"EfficientNet-Lite0 blocks {bcfg.trainable_from}-15, neck, RPN, box head, box predictor "
                      "(BatchNorm statistics frozen)",
         "optimizer": f"SGD lr {bcfg.lr} momentum {bcfg.momentum} weight decay {bcfg.weight_decay}, "

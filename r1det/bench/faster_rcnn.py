@@ -1,9 +1,9 @@
 """A torchvision FasterRCNN assembled from the off-line stage's pieces, for the fine-tuning baseline.
 
-Same frozen EfficientNet-Lite0 trunk, same neck / RPN / RoI head (initialised from an OfflineStage, e.g. the
-shipped weights), a new box predictor over the caller's classes. Images go in as torchvision expects
-(float [3, H, W] in 0..1); the transform keeps 320x240 frames at their size and applies the trunk's
-(x - 127) / 128 normalisation.
+Same EfficientNet-Lite0 trunk (with the blocks the stage tuned, if any), same neck / RPN / RoI head (initialised
+from an OfflineStage, e.g. the shipped weights), a new box predictor over the caller's classes. Images go in as
+torchvision expects (float [3, H, W] in 0..1); the transform keeps 320x240 frames at their size and applies the
+trunk's (x - 127) / 128 normalisation.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ class TrunkWithNeck(nn.Module):
 
 def build_faster_rcnn(stage: OfflineStage, num_classes: int, trunk: EfficientNetLite0Backbone | None = None,
                       min_size: int = 240, max_size: int = 320) -> FasterRCNN:
-    """FasterRCNN with copies of ``stage``'s neck, RPN and box head and a new predictor.
+    """FasterRCNN with copies of ``stage``'s neck, RPN and box head (and trunk blocks, loaded into ``trunk``)
+    and a new predictor.
 
     Args:
         num_classes: including background.
@@ -44,6 +45,8 @@ def build_faster_rcnn(stage: OfflineStage, num_classes: int, trunk: EfficientNet
         raise ValueError(f"num_classes must count background plus at least one class, got {num_classes}")
     cfg = stage.config
     trunk = trunk if trunk is not None else EfficientNetLite0Backbone(cfg.roi.featmap_names)
+    if stage.trunk_tail is not None:  # the blocks the stage tuned replace the ImageNet ones
+        trunk.load_blocks(stage.trunk_tail.backbone_state())
     rpn = copy.deepcopy(stage.rpn)
     roi = copy.deepcopy(stage.roi_heads)
     model = FasterRCNN(

@@ -91,6 +91,20 @@ class EfficientNetLite0Backbone(nn.Module):
         self._last_block = max(LEVELS[lv][0] for lv in self.levels)
         self.eval()
 
+    @torch.no_grad()
+    def load_blocks(self, state: dict[str, Tensor]) -> EfficientNetLite0Backbone:
+        """Overwrite some blocks' weights with ``state`` (``net`` state-dict names, e.g.
+        ``TrunkTail.backbone_state()``: the blocks an off-line stage tuned). Returns self.
+
+        Raises ValueError for a name that is not a block weight of the net."""
+        own = self.net.state_dict()
+        wrong = [k for k in state if not k.startswith("_blocks.") or k not in own or own[k].shape != state[k].shape]
+        if wrong:
+            raise ValueError(f"not block weights of EfficientNet-Lite0: {wrong[:3]}")
+        for k, v in state.items():
+            own[k].copy_(v)
+        return self
+
     @property
     def channels(self) -> dict[str, int]:
         """Channels of each returned level."""
@@ -144,29 +158,7 @@ class EfficientNetLite0Backbone(nn.Module):
         Measured on the 2-core machine: trunk 33-38 -> 25 ms at 320x240 (BatchNorm and layout).
         Feed it channels_last input (``x.contiguous(memory_format=torch.channels_last)``)."""
         fused = copy.deepcopy(self)
-        net = fused.net
-        pairs = [(net, "_conv_stem", "_bn0"), (net, "_conv_head", "_bn1")]
-        pairs += [(blk, c, b) for blk in net._blocks
-                  for c, b in (("_expand_conv", "_bn0"), ("_depthwise_conv", "_bn1"), ("_project_conv", "_bn2"))]
-        for parent, conv_name, bn_name in pairs:
-            conv, bn = getattr(parent, conv_name, None), getattr(parent, bn_name, None)
-            if conv is None or not isinstance(bn, nn.BatchNorm2d):
-                continue  # blocks with expand ratio 1 have no expansion conv
-            assert bn.running_mean is not None and bn.running_var is not None  # BatchNorm2d tracks them by default
-            conv.weight, conv.bias = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var,
-                                                          bn.eps, bn.weight, bn.bias)
-            setattr(parent, bn_name, nn.Identity())
-        for parent in (net, *net._blocks):
-            if isinstance(getattr(parent, "_swish", None), nn.ReLU6):
-                parent._swish = nn.ReLU6(inplace=True)
-            for name, conv in list(parent.named_children()):
-                if (isinstance(conv, Conv2dDynamicSamePadding) and tuple(conv.stride) == (1, 1)
-                        and all(k % 2 == 1 for k in conv.kernel_size)):
-                    plain = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, stride=1,
-                                      padding=tuple((k - 1) * d // 2 for k, d in zip(conv.kernel_size, conv.dilation)),
-                                      dilation=conv.dilation, groups=conv.groups, bias=conv.bias is not None)
-                    plain.weight, plain.bias = conv.weight, conv.bias
-                    setattr(parent, name, plain)
+        fuse_for_inference([fused.net, *fused.net._blocks])
         for p in fused.parameters():
             p.requires_grad_(False)
         return fused.to(memory_format=torch.channels_last).eval()
@@ -175,3 +167,35 @@ class EfficientNetLite0Backbone(nn.Module):
     def classify(self, x: Tensor) -> Tensor:
         """ImageNet logits Tensor[B, 1000] of the full network (used to sanity-check the weights)."""
         return self.net(x)
+
+
+# (convolution, its BatchNorm): the first two name pairs are the net's (stem, head), the others a block's
+_CONV_BN = (("_conv_stem", "_bn0"), ("_conv_head", "_bn1"),
+            ("_expand_conv", "_bn0"), ("_depthwise_conv", "_bn1"), ("_project_conv", "_bn2"))
+
+
+@torch.no_grad()
+def fuse_for_inference(parents: list[nn.Module]) -> None:
+    """In place, on the EfficientNet net and/or blocks ``parents`` (in eval mode): fold each BatchNorm into the
+    convolution before it, make stride-1 "same" convolutions plain ``nn.Conv2d`` and ReLU6 in-place (see
+    :meth:`EfficientNetLite0Backbone.fused_for_inference`)."""
+    pairs = [(m, c, b) for m in parents for c, b in _CONV_BN]
+    for parent, conv_name, bn_name in pairs:
+        conv, bn = getattr(parent, conv_name, None), getattr(parent, bn_name, None)
+        if conv is None or not isinstance(bn, nn.BatchNorm2d):
+            continue  # a pair of another module kind, or a block of expand ratio 1 (no expansion conv)
+        assert bn.running_mean is not None and bn.running_var is not None  # BatchNorm2d tracks them by default
+        conv.weight, conv.bias = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var,
+                                                      bn.eps, bn.weight, bn.bias)
+        setattr(parent, bn_name, nn.Identity())
+    for parent in parents:
+        if isinstance(getattr(parent, "_swish", None), nn.ReLU6):
+            parent._swish = nn.ReLU6(inplace=True)
+        for name, conv in list(parent.named_children()):
+            if (isinstance(conv, Conv2dDynamicSamePadding) and tuple(conv.stride) == (1, 1)
+                    and all(k % 2 == 1 for k in conv.kernel_size)):
+                plain = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, stride=1,
+                                  padding=tuple((k - 1) * d // 2 for k, d in zip(conv.kernel_size, conv.dilation)),
+                                  dilation=conv.dilation, groups=conv.groups, bias=conv.bias is not None)
+                plain.weight, plain.bias = conv.weight, conv.bias
+                setattr(parent, name, plain)

@@ -112,8 +112,10 @@ class FeatureExtractor:
         # of copying per frame). The copy is taken now: build the extractor after the stage is trained.
         self.head = copy.deepcopy(stage.roi_heads.box_head).to(torch.bfloat16) if self.head_bf16 else None
         self.normalizer = normalizer
-        backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.config.roi.featmap_names)
+        backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.frozen_levels)
         self.backbone = backbone.fused_for_inference() if config.fuse_backbone else backbone
+        # the stage's tuned trunk blocks, if any, fused as the frozen trunk is (the stage's own copy trains)
+        self.tail = stage.trunk_tail.fused() if config.fuse_backbone and stage.trunk_tail is not None else None
         self.config = config
 
     @classmethod
@@ -133,7 +135,8 @@ class FeatureExtractor:
 
     @torch.no_grad()
     def trunk(self, images: list[np.ndarray]) -> tuple[OrderedDict[str, Tensor], list[tuple[int, int]]]:
-        """Frozen trunk features of same-sized images, padded to the stage's size_divisible.
+        """Frozen trunk features of same-sized images, padded to the stage's size_divisible (the levels of
+        ``stage.frozen_levels``: the stage computes its tuned ones).
 
         Returns: ({level: Tensor[B, C, h, w]}, B (H, W) sizes in pixels).
         """
@@ -152,7 +155,7 @@ class FeatureExtractor:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         top_n = self.config.train_proposals if mode == "train" else self.config.test_proposals
-        feats, proposals = self.stage.propose(trunk, image_sizes)
+        feats, proposals = self.stage.propose(trunk, image_sizes, tail=self.tail)
         proposals = [p[:top_n] for p in proposals]  # sorted by objectness: the best top_n
         if boxes is not None:
             # the caller's boxes first, unchanged, as Faster R-CNN appends the ground truth to its proposals

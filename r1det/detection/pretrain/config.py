@@ -21,6 +21,8 @@ class PretrainConfig:
     max_batches: training batches (the schedule is annealed over them; 0 = ``epochs`` full epochs). The
         default 840 (1.12 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
         and it fits, with rendering, in about an hour on 2 CPU cores; the shipped weights ran 840 batches.
+    trunk_lr_factor: learning rate of the tuned trunk blocks (``OfflineStageConfig.tuned_levels``) relative to
+        ``lr``: they start from ImageNet weights, which a new head's rate would wash out.
     train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
         of the batch fraction and the time fraction, so the learning rate is annealed by the time the cap
         stops training (the metrics record how many batches ran); without one it is purely per batch.
@@ -36,6 +38,7 @@ class PretrainConfig:
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup_iters: int = 100
+    trunk_lr_factor: float = 0.1
     max_batches: int = 840
     train_minutes: float = 0.0
     recall_iou: float = 0.5
@@ -47,10 +50,10 @@ class PretrainConfig:
             raise ValueError(f"data must be 'sim' or 'synthetic', got {self.data!r}")
         if min(self.frames, self.eval_frames, self.stats_frames, self.epochs, self.batch_size) <= 0:
             raise ValueError("frames, eval_frames, stats_frames, epochs and batch_size must be positive")
-        if not (self.lr > 0 and self.weight_decay >= 0 and self.warmup_iters >= 0 and self.train_minutes >= 0
-                and self.max_batches >= 0):
-            raise ValueError("expected lr > 0, weight_decay >= 0, warmup_iters >= 0, train_minutes >= 0, "
-                             "max_batches >= 0")
+        if not (self.lr > 0 and self.trunk_lr_factor > 0 and self.weight_decay >= 0 and self.warmup_iters >= 0
+                and self.train_minutes >= 0 and self.max_batches >= 0):
+            raise ValueError("expected lr > 0, trunk_lr_factor > 0, weight_decay >= 0, warmup_iters >= 0, "
+                             "train_minutes >= 0, max_batches >= 0")
 
     def data_key(self, what: str) -> str:
         """Short hash naming a cache of the frames this configuration renders for ``what``."""

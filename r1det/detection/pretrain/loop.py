@@ -1,4 +1,5 @@
-"""The pre-training loop: targets from the trunk cache, AdamW over the RPN and RoI head on the schedule of
+"""The pre-training loop: targets from the trunk cache, AdamW over the RPN and RoI head (and the tuned trunk
+blocks, at ``trunk_lr_factor`` of the rate) on the schedule of
 :mod:`r1det.detection.pretrain.schedule`, then the feature statistics of the trained stage."""
 
 from __future__ import annotations
@@ -41,13 +42,18 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
     ``config.train_minutes`` is reported with its ``batches`` count)."""
     class_index = {n: i for i, n in enumerate(stage.classes)}
     params = [p for p in stage.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
+    tail = {id(p) for p in stage.trunk_tail.parameters()} if stage.trunk_tail is not None else set()
+    groups = [{"params": [p for p in params if id(p) not in tail], "lr_scale": 1.0}]
+    if tail:  # the tuned trunk blocks at a fraction of the head's rate
+        groups.append({"params": [p for p in params if id(p) in tail], "lr_scale": config.trunk_lr_factor})
+    opt = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
     per_epoch = batches_per_epoch(len(cache), config.batch_size)
     total = planned_batches(len(cache), config.batch_size, config.epochs, config.max_batches)
     gen = torch.Generator().manual_seed(config.seed)
     history: list[dict[str, float]] = []
     stage.train()
-    bar = tqdm(total=total, desc="training RPN + RoI head", unit="batch")
+    what = "RPN + RoI head" + (" + trunk blocks" if stage.trunk_tail is not None else "")
+    bar = tqdm(total=total, desc=f"training {what}", unit="batch")
     start = time.monotonic()
     budget = config.train_minutes * 60.0 if config.train_minutes else math.inf
     it = 0
@@ -60,7 +66,8 @@ def train_stage(stage: OfflineStage, cache: TrunkCache, config: PretrainConfig) 
             if elapsed > budget or it >= total:
                 break
             for group in opt.param_groups:
-                group["lr"] = config.lr * lr_factor(it, total, config.warmup_iters, elapsed / budget)
+                scale = lr_factor(it, total, config.warmup_iters, elapsed / budget)
+                group["lr"] = config.lr * group["lr_scale"] * scale
             idx = order[b * config.batch_size:(b + 1) * config.batch_size]
             trunk, sizes = cache.batch(idx)
             losses = stage(trunk, sizes, make_targets(cache, idx, class_index))

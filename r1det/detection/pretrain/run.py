@@ -113,6 +113,7 @@ def train_and_ship(run: PretrainRun, out: Path, command: str) -> int:
         "architecture": {"neck_channels": run.stage_config.neck.out_channels,
                          "anchor_sizes": [list(a) for a in rpn.anchor_sizes], "aspect_ratios": list(rpn.aspect_ratios),
                          "feature_dim": stage.feature_dim, "pre_nms_top_n": rpn.pre_nms_top_n,
+                         "tuned_levels": list(run.stage_config.tuned_levels),
                          "nms_thresh": rpn.nms_thresh},
         "data": {"description": run.description, "train_frames": len(train_cache),
                  "train_sources": {s: train_cache.sources.count(s) for s in sorted(set(train_cache.sources))},

@@ -42,6 +42,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--table-shift", default=",".join(SimSceneConfig.table_shift),
                    help="comma-separated shift factors of those scenes (r1det.sim.shift; clutter's distractors "
                         "carry no box)")
+    p.add_argument("--tune-trunk", choices=("none", "s32", "s16"), default="none",
+                   help="train the trunk's blocks from this level on with the stage (s32: blocks 11-15, s16: 5-15; "
+                        "none: the ImageNet trunk stays frozen)")
+    p.add_argument("--trunk-lr-factor", type=float, default=PretrainConfig.trunk_lr_factor,
+                   help="the tuned blocks' learning rate relative to --lr")
     p.add_argument("--cache-dir", type=Path, default=None, help="keep trunk-feature caches here (reused if present)")
     p.add_argument("--eval-only", action="store_true", help="only measure the proposal recall of --weights")
     p.add_argument("--weights", type=Path, default=None, help="weights to evaluate (default: OUT/offline_stage.pt)")
@@ -54,13 +59,15 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     config = PretrainConfig(seed=args.seed, data=args.data, frames=args.frames, eval_frames=args.eval_frames,
                             epochs=args.epochs, max_batches=args.max_batches, batch_size=args.batch_size, lr=args.lr,
+                            trunk_lr_factor=args.trunk_lr_factor,
                             train_minutes=args.train_minutes,
                             scenes=SimSceneConfig(shifted_tables=args.shifted_tables,
                                                   table_shift=tuple(f for f in args.table_shift.split(",") if f)))
     torch.manual_seed(config.seed)
     pre_names, test_names, description = split_names(config)
-    run = PretrainRun(config, OfflineStageConfig(), EfficientNetLite0Backbone(), pre_names, test_names, description,
-                      args.cache_dir)
+    tuned = {"none": (), "s32": ("s32",), "s16": ("s16", "s32")}[args.tune_trunk]
+    run = PretrainRun(config, OfflineStageConfig(tuned_levels=tuned), EfficientNetLite0Backbone(), pre_names,
+                      test_names, description, args.cache_dir)
     if args.eval_only:
         return evaluate_only(run, args.weights or (args.out / WEIGHTS_FILENAME), args.out)
     command = "r1det pretrain " + " ".join(argv if argv is not None else sys.argv[1:])
