@@ -147,5 +147,5 @@ def test_pretrain_tune_trunk_ships_the_blocks(tmp_path):
     assert sorted({k.split(".")[1] for k in tuned}, key=int) == [str(i) for i in range(11, 16)]
     assert any(not torch.equal(v, imagenet[k].half().float()) for k, v in tuned.items() if "running_" not in k)
     card = (out / "MODEL_CARD.md").read_text()
-    assert "except the blocks of levels s32, trained with the stage at 0.5x" in card
+    assert "Its blocks of levels s32 (blocks 11-15) were trained\nwith the stage at 0.5x its learning rate" in card
     assert loaded.metadata["config"]["trunk_lr_factor"] == 0.5
