@@ -25,6 +25,8 @@ DELEGATED: dict[tuple[str, ...], Delegated] = {
                                      "on-line detector mAP and speed against a fine-tuned Faster R-CNN"),
     ("bench", "ablation"): Delegated("r1det.bench.detector_ablation:main",
                                      "on-line detector mAP as its speed settings vary"),
+    ("bench", "precision"): Delegated("r1det.bench.precision:main",
+                                      "fc6/fc7 and the kernel product in float32, int8, bfloat16: time a frame"),
     ("bench", "falkon"): Delegated("r1det.bench.falkon:main", "time to add one class and to score one image"),
     ("bench", "exploration"): Delegated("r1det.bench.exploration:main",
                                         "what the head camera sees at each step of the explorer's trajectory"),

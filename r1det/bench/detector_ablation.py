@@ -81,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pre-nms", type=_ints, default=[500], help="RPN pre-NMS proposals per level")
     p.add_argument("--kernel", default=None, help="dtypes of the test-time kernel product (default "
                    "float32,bfloat16 unless --vary is given)")
+    p.add_argument("--head", default="auto", help="dtypes of the extractor's fc6/fc7 products, comma-separated "
+                   "(each one extracts the frames again; default auto)")
     p.add_argument("--vary", type=_vary, action="append", default=[], metavar="PATH=V1,V2",
                    help="a field of the on-line detector's settings and its values (repeatable), e.g. "
                    "minibootstrap.falkon.penalty=1e-3,1e-4")
@@ -108,14 +110,17 @@ def main(argv: list[str] | None = None) -> int:
     frames = render_frames(config)
     rows = []
     # test features are extracted once with max(proposals) per frame: smaller counts are their prefixes
-    for pre in a.pre_nms:
+    head_dtypes = a.head.split(",")
+    for head in head_dtypes:
+        ExtractorConfig(head_dtype=head)  # every name checked before an hour of rendering
+    for pre, head in itertools.product(a.pre_nms, head_dtypes):
         extractor = FeatureExtractor.from_weights(a.weights, config=ExtractorConfig(
-            pre_nms_top_n=pre, test_proposals=max(a.proposals)))
+            pre_nms_top_n=pre, test_proposals=max(a.proposals), head_dtype=head))
         cache = CachedExtractor(extractor, getattr(torch, base.storage_dtype))
         cache.precompute([f.image for f in frames.train], "train", [torch.from_numpy(f.boxes) for f in frames.train],
-                         batch_size=base.extract_batch_size, desc=f"extract train (pre-NMS {pre})")
+                         batch_size=base.extract_batch_size, desc=f"extract train (pre-NMS {pre}, head {head})")
         cache.precompute([f.image for f in frames.heldout + frames.table], "test",
-                         batch_size=base.extract_batch_size, desc=f"extract held-out (pre-NMS {pre})")
+                         batch_size=base.extract_batch_size, desc=f"extract held-out (pre-NMS {pre}, head {head})")
         for combo, online in zip(trained, online_cfgs):
             detector, timing, _ = learn_classes(cache, frames, online, False)
             for n, kernel in itertools.product(a.proposals, kernels):
@@ -125,15 +130,16 @@ def main(argv: list[str] | None = None) -> int:
                 hand = score(predict_online(detector, frames.heldout, "hand-held"), frames.heldout, frames.names).map
                 table = score(predict_online(detector, frames.table, "table-top"), frames.table, frames.names,
                               per_frame_gt_classes=True).map
-                row = {"pre_nms": pre, **combo, "proposals": n, "kernel": kernel, "handheld_map": round(hand, 3),
-                       "table_map": round(table, 3), "add_class_median_s": round(timing["add_class_median_s"], 2),
+                row = {"pre_nms": pre, "head": head, **combo, "proposals": n, "kernel": kernel,
+                       "handheld_map": round(hand, 3), "table_map": round(table, 3),
+                       "add_class_median_s": round(timing["add_class_median_s"], 2),
                        "train_all_s": round(timing["train_all_s"], 1), "score_s": round(time.perf_counter() - t0, 1)}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     atomic_write_bytes(a.json, json.dumps({"quick": a.quick, "seed": a.seed, "train_frames": len(frames.train),
                                            "heldout_frames": len(frames.heldout), "varied": [p for p, _ in grid],
                                            "rows": rows}, indent=2).encode())
-    keys = ["pre_nms", *[path for path, _ in grid], "proposals", "kernel"]
+    keys = ["pre_nms", "head", *[path for path, _ in grid], "proposals", "kernel"]
     heads = [k.rsplit(".", 1)[-1] for k in keys] + ["hand mAP", "table mAP", "add s", "retrain s"]
     print("\n" + " ".join(f"{h:>10}" for h in heads))
     for r in rows:

@@ -35,13 +35,14 @@ def test_tiny_grid_writes_a_row_per_combination(weights, tmp_path):
     out = tmp_path / "ablation.json"
     rc = main(["--seed", "7", "--objects", "2", "--train-frames", "4", "--heldout-frames", "2", "--proposals", "50",
                "--vary", "minibootstrap.falkon.sigma=5,15", "--vary", "minibootstrap.falkon.penalty=1e-3,1e-4",
-               "--weights", str(weights), "--threads", "1", "--json", str(out)])
+               "--head", "float32,int8", "--weights", str(weights), "--threads", "1", "--json", str(out)])
     assert rc == 0
     r = json.loads(out.read_text())
     assert r["seed"] == 7 and r["train_frames"] == 8 and r["heldout_frames"] == 4
     assert r["varied"] == ["minibootstrap.falkon.sigma", "minibootstrap.falkon.penalty"]
-    combos = {(row["minibootstrap.falkon.sigma"], row["minibootstrap.falkon.penalty"]) for row in r["rows"]}
-    assert combos == {(5, 1e-3), (5, 1e-4), (15, 1e-3), (15, 1e-4)}
+    combos = [(row["head"], row["minibootstrap.falkon.sigma"], row["minibootstrap.falkon.penalty"])
+              for row in r["rows"]]
+    assert sorted(combos) == sorted((h, s, p) for h in ("float32", "int8") for s in (5, 15) for p in (1e-3, 1e-4))
     for row in r["rows"]:
         assert 0.0 <= row["handheld_map"] <= 1.0 and 0.0 <= row["table_map"] <= 1.0
         assert row["add_class_median_s"] > 0 and row["proposals"] == 50

@@ -17,13 +17,13 @@ import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import Tensor
+from torch import Tensor, nn
 
 from r1det.detection.offline.backbone import EfficientNetLite0Backbone, images_to_tensor
 from r1det.detection.offline.feature_stats import PretrainNormalizer
 from r1det.detection.offline.stage import OfflineStage, padded_size
 from r1det.detection.offline.weights import load_stage
-from r1det.detection.precision import resolve_dtype
+from r1det.detection.precision import int8_copy, resolve_dtype
 
 WEIGHTS_FILENAME = "offline_stage.pt"
 MODES = ("train", "test")
@@ -56,8 +56,10 @@ class ExtractorConfig:
         500 cuts the RPN's time from 31 to 8 ms at 320x240 for the same mAP; see docs/online_detection.md).
     head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs a bfloat16 copy of them, about 2-4x
         faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
-        "auto" picks it when the CPU has them, float32 otherwise. The same dtype serves training and test
-        frames, so the classifiers see the features they are scored on.
+        "int8" a dynamic int8 copy (fbgemm), about 2x faster on an AVX2 CPU, relative error about 1e-2;
+        "auto" picks bfloat16 when the CPU has the units, int8 otherwise (``r1det.detection.precision``).
+        The same dtype serves training and test frames, so the classifiers see the features they are
+        scored on.
     fuse_backbone: run a copy of the frozen backbone with BatchNorm folded into the convolutions, in
         channels_last layout (the same features to ~1e-6, a quarter faster on CPU; see
         ``EfficientNetLite0Backbone.fused_for_inference``).
@@ -106,11 +108,16 @@ class FeatureExtractor:
         self.stage = stage.eval()
         # the extractor always runs the RPN in eval mode (train mode only differs in how many it keeps)
         self.stage.rpn._pre_nms_top_n = {"training": config.pre_nms_top_n, "testing": config.pre_nms_top_n}
-        self.head_bf16 = resolve_dtype(config.head_dtype) == torch.bfloat16
-        # fc6/fc7 cast to bfloat16 once, here. Autocast would cast them again on every call: its cast cache
-        # keeps only weights that require grad, and these are frozen (the 1024 x 6272 fc6 alone cost 5-10 ms
-        # of copying per frame). The copy is taken now: build the extractor after the stage is trained.
-        self.head = copy.deepcopy(stage.roi_heads.box_head).to(torch.bfloat16) if self.head_bf16 else None
+        self.head_dtype = resolve_dtype(config.head_dtype)
+        # fc6/fc7 cast to bfloat16 (or quantised to int8) once, here. Autocast would cast them again on every
+        # call: its cast cache keeps only weights that require grad, and these are frozen (the 1024 x 6272 fc6
+        # alone cost 5-10 ms of copying per frame). The copy is taken now: build the extractor after the stage
+        # is trained.
+        self.head: nn.Module | None = None
+        if self.head_dtype == torch.bfloat16:
+            self.head = copy.deepcopy(stage.roi_heads.box_head).to(torch.bfloat16)
+        elif self.head_dtype == torch.qint8:
+            self.head = int8_copy(stage.roi_heads.box_head)
         self.normalizer = normalizer
         backbone = backbone if backbone is not None else EfficientNetLite0Backbone(stage.frozen_levels)
         self.backbone = backbone.fused_for_inference() if config.fuse_backbone else backbone
@@ -160,7 +167,7 @@ class FeatureExtractor:
         if boxes is not None:
             # the caller's boxes first, unchanged, as Faster R-CNN appends the ground truth to its proposals
             proposals = [torch.cat([b.to(p), p]) for b, p in zip(boxes, proposals)]
-        # RoIAlign runs in float32; fc6/fc7 in bfloat16 if enabled (self.head)
+        # RoIAlign runs in float32; fc6/fc7 in bfloat16 or int8 if enabled (self.head)
         features = self.stage.roi_features(feats, proposals, image_sizes, head=self.head)
         return [(p.float().contiguous(), f.float().contiguous()) for p, f in zip(proposals, features)]
 

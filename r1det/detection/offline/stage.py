@@ -22,6 +22,7 @@ from r1det.detection.offline.neck import Neck, NeckConfig
 from r1det.detection.offline.roi_features import RoIHeadConfig, build_roi_heads
 from r1det.detection.offline.rpn import RPNConfig, build_rpn
 from r1det.detection.offline.trunk_tail import TUNABLE, TrunkTail
+from r1det.detection.precision import head_input_dtype
 
 
 @dataclass(frozen=True)
@@ -171,13 +172,13 @@ class OfflineStage(nn.Module):
                      image_sizes: list[tuple[int, int]], head: nn.Module | None = None) -> list[Tensor]:
         """fc7 features per image: list of Tensor[R_i, feature_dim] for proposals[i] Tensor[R_i, 4].
 
-        ``head``: a copy of ``roi_heads.box_head`` to run instead (e.g. cast to bfloat16; the pooled RoIs
-        are cast to its dtype, and the features come out in it).
+        ``head``: a copy of ``roi_heads.box_head`` to run instead (cast to bfloat16: the pooled RoIs are cast
+        to its dtype, and the features come out in it; or quantised to int8: float32 in and out).
         """
         counts = [len(p) for p in proposals]
         if sum(counts) == 0:
             return [torch.zeros((0, self.feature_dim)) for _ in proposals]
         pooled = self.roi_heads.box_roi_pool(feats, proposals, image_sizes)  # [sum R, C, 7, 7] float32
         head = self.roi_heads.box_head if head is None else head
-        pooled = pooled.to(next(head.parameters()).dtype)
+        pooled = pooled.to(head_input_dtype(head))
         return list(head(pooled).split(counts))  # [sum R, D] -> per image

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 #: Names a matrix-product dtype option accepts (resolved by :func:`r1det.detection.precision.resolve_dtype`).
-DTYPE_CHOICES = ("auto", "float32", "bfloat16")
+DTYPE_CHOICES = ("auto", "float32", "bfloat16", "int8")
 
 __all__ = [
     "FalkonOptions",
@@ -175,7 +175,8 @@ class OnlineDetectorConfig:
         storage_dtype: dtype of cached features ("float16" halves the dataset's memory; classifiers
             are always trained in float32).
         score_dtype: dtype of the test-time kernel product of all classifiers ("auto": bfloat16 where the
-            CPU has bfloat16 matrix units, float32 otherwise; see ``stacked_scorer.py``).
+            CPU has bfloat16 matrix units, int8 otherwise; "float32" exact; see ``stacked_scorer.py`` and
+            ``r1det.detection.precision``).
     """
 
     minibootstrap: MinibootstrapConfig = field(default_factory=MinibootstrapConfig)

@@ -8,7 +8,9 @@ up to float round-off (tested).
 
 With ``dtype=torch.bfloat16`` the ``X . C^T`` product (nearly all the work) runs on bfloat16 copies with
 the squared norms kept in float32: 3-4x faster where the CPU has bfloat16 matrix units (AMX), at a
-cost measured as at most 0.007 mAP on the detector benchmark (docs/online_detection.md).
+cost measured as at most 0.007 mAP on the detector benchmark (docs/online_detection.md). With
+``dtype=torch.qint8`` it runs as a dynamic int8 product (centres quantised once per row, X per call;
+``r1det.detection.precision``), about 4x faster than float32 on an AVX2 CPU without bfloat16 units.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from collections.abc import Sequence
 import torch
 
 from r1det.detection.online.falkon import Falkon, GaussianKernel
+from r1det.detection.precision import int8_matmul_by
 
 
 class StackedScorer:
@@ -26,7 +29,7 @@ class StackedScorer:
     Args:
         classifiers: fitted ``Falkon`` objects, one per class, in class order.
         block_rows: rows of X scored at once (bounds the ``[block, sum M_c]`` kernel block).
-        dtype: dtype of the ``X . C^T`` product (float32 or bfloat16).
+        dtype: dtype of the ``X . C^T`` product (float32, bfloat16 or qint8).
     Raises:
         ValueError: if the list is empty, a classifier is not fitted or has several outputs, or the
             kernel widths or feature dimensions differ.
@@ -54,10 +57,11 @@ class StackedScorer:
         self.centres = torch.cat(centres).contiguous()  # [sum M_c, D]
         self.sq_centres = (self.centres * self.centres).sum(dim=1)  # [sum M_c]
         self.coefficients = torch.block_diag(*blocks)  # [sum M_c, C]
-        if dtype not in (torch.float32, torch.bfloat16):
-            raise ValueError(f"dtype must be float32 or bfloat16, got {dtype}")
+        if dtype not in (torch.float32, torch.bfloat16, torch.qint8):
+            raise ValueError(f"dtype must be float32, bfloat16 or qint8, got {dtype}")
         self.dtype = dtype
-        self._centres_low = self.centres.to(dtype) if dtype != torch.float32 else None
+        self._centres_low = self.centres.to(dtype) if dtype == torch.bfloat16 else None
+        self._by_centres = int8_matmul_by(self.centres) if dtype == torch.qint8 else None  # X -> X . C^T
 
     @property
     def n_classes(self) -> int:
@@ -74,9 +78,13 @@ class StackedScorer:
         return out
 
     def _kernel(self, X: torch.Tensor) -> torch.Tensor:
-        if self._centres_low is None:
+        if self._by_centres is not None:
+            product = self._by_centres(X)  # [R, sum M_c] float32, from int8
+        elif self._centres_low is not None:
+            product = (X.to(self.dtype) @ self._centres_low.T).float()
+        else:
             return self.kernel(X, self.centres, sq2=self.sq_centres)
         gamma = 0.5 / (self.kernel.sigma * self.kernel.sigma)
-        K = (X.to(self.dtype) @ self._centres_low.T).float().mul_(2.0 * gamma)  # [R, sum M_c]
+        K = product.mul_(2.0 * gamma)  # [R, sum M_c]
         K.add_((-gamma * (X * X).sum(dim=1))[:, None]).add_((-gamma * self.sq_centres)[None, :]).clamp_(max=0.0)
         return K.exp_()

@@ -130,7 +130,7 @@ def test_bfloat16_head_is_close_to_float32(extractor):
     images = frames(2, seed=6)
     low = FeatureExtractor(extractor.stage, extractor.normalizer, extractor.backbone,
                            ExtractorConfig(test_proposals=300, head_dtype="bfloat16"))
-    assert low.head_bf16 and not extractor.head_bf16
+    assert low.head_dtype == torch.bfloat16 and extractor.head_dtype == torch.float32
     # a bfloat16 copy of fc6/fc7, made once; the shared stage keeps its float32 head
     assert all(p.dtype == torch.bfloat16 for p in low.head.parameters())
     assert all(p.dtype == torch.float32 for p in extractor.stage.roi_heads.box_head.parameters())
@@ -139,6 +139,20 @@ def test_bfloat16_head_is_close_to_float32(extractor):
         assert f16.dtype == torch.float32 and (f16 - f32).norm() < 2e-2 * f32.norm()
     with pytest.raises(ValueError, match="dtype"):
         ExtractorConfig(head_dtype="float16")
+
+
+def test_int8_head_is_close_to_float32(extractor):
+    images = frames(2, seed=6)
+    low = FeatureExtractor(extractor.stage, extractor.normalizer, extractor.backbone,
+                           ExtractorConfig(test_proposals=300, head_dtype="int8"))
+    assert low.head_dtype == torch.qint8
+    # fc6/fc7 swapped for int8 copies; the shared stage keeps its float32 head
+    assert not any(type(m) is torch.nn.Linear for m in low.head.modules())
+    assert all(p.dtype == torch.float32 for p in extractor.stage.roi_heads.box_head.parameters())
+    for (p32, f32), (p8, f8) in zip(extractor.extract(images), low.extract(images)):
+        assert torch.equal(p32, p8)
+        assert f8.dtype == torch.float32 and not torch.equal(f8, f32)
+        assert (f8 - f32).norm() < 5e-2 * f32.norm()
 
 
 def test_normalizer_protocol(extractor):

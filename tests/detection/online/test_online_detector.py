@@ -124,10 +124,10 @@ def test_forget_and_replace(detector):
     assert "red" not in detector.predict(img).labels  # the scorer follows the classifiers
     import dataclasses
 
-    for dtype in ("bfloat16", "float32"):  # and the configured dtype
-        detector.config = dataclasses.replace(detector.config, score_dtype=dtype)
+    for name, dtype in (("bfloat16", torch.bfloat16), ("int8", torch.qint8), ("float32", torch.float32)):
+        detector.config = dataclasses.replace(detector.config, score_dtype=name)  # and the configured dtype
         detector.predict(img)
-        assert detector._scorer.dtype == getattr(torch, dtype)
+        assert detector._scorer.dtype == dtype
     assert "red" not in detector.dataset.labels()
     assert all(f.source != "train:red" for f in detector.dataset.frames)
     with pytest.raises(ValueError, match="unknown class 'red'"):

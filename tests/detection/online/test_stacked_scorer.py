@@ -26,13 +26,15 @@ def test_stacked_scores_equal_per_class_predictions():
         torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
 
 
-def test_bfloat16_product_stays_close():
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.qint8])
+def test_low_precision_products_stay_close(dtype):
     classifiers = [fitted(s, 60) for s in range(3)]
     X = torch.randn(50, 16, generator=torch.Generator().manual_seed(2))
     exact = StackedScorer(classifiers)(X)
-    low = StackedScorer(classifiers, dtype=torch.bfloat16)(X)
+    low = StackedScorer(classifiers, dtype=dtype)(X)
     assert (low - exact).abs().max() < 0.05 * exact.abs().max()
-    assert not torch.equal(low, exact)  # it did run in bfloat16
+    assert not torch.equal(low, exact)  # it did run in low precision
+    assert (low.argmax(1) == exact.argmax(1)).float().mean() > 0.9
 
 
 def test_stacked_scorer_rejects_what_it_cannot_stack():
