@@ -1,10 +1,11 @@
-"""Which dtype the large matrix products run in: bfloat16 where the CPU multiplies it in hardware, int8
-(fbgemm) where it has only AVX2, float32 when asked.
+"""Which dtype the large matrix products run in: bfloat16 where the CPU has AMX tiles, int8 (fbgemm)
+elsewhere, float32 when asked.
 
 "int8" means dynamic quantisation as PyTorch's ``quantize_dynamic`` does it: the weight (fc6/fc7, or the
 stacked FALKON centres) quantised once, per output row; the input quantised per call from its range; int32
-accumulation and a float32 result. fbgemm's kernels run it 2-4x faster than float32 on an AVX2 CPU without
-bfloat16 units (measured in docs/online_detection.md).
+accumulation and a float32 result. fbgemm's kernels run it 2-5x faster than float32 on an AVX2 CPU, and
+faster than bfloat16 on an AVX512-BF16 CPU without AMX (the kernel product 5.2 against 9.4 ms; measured in
+docs/online_detection.md, `r1det bench precision`).
 
 ``torch.ao.quantization`` is marked deprecated in favour of torchao, but torchao's CPU path multiplies int8
 with ``torch._int_mm``, which on this CPU is 60x slower than a float32 product (1.3 s against 36 ms for
@@ -30,20 +31,28 @@ def cpu_has_bf16_matmul() -> bool:
     return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX tiles, where oneDNN's bfloat16 products beat fbgemm's int8 ones."""
+    return bool(getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", lambda: False)())
+
+
 def int8_available() -> bool:
     """Whether torch has fbgemm's or x86's dynamic int8 linear kernels on this build."""
     return bool({"fbgemm", "x86"} & set(torch.backends.quantized.supported_engines))
 
 
 def resolve_dtype(choice: str) -> torch.dtype:
-    """``"auto"`` -> bfloat16 where :func:`cpu_has_bf16_matmul`, else int8 (``torch.qint8``) where
-    :func:`int8_available`, else float32; the others as named ("int8" -> ``torch.qint8``)."""
+    """``"auto"`` -> bfloat16 where :func:`cpu_has_amx`, else int8 (``torch.qint8``) where
+    :func:`int8_available`, else bfloat16 where :func:`cpu_has_bf16_matmul`, else float32; the others as named
+    ("int8" -> ``torch.qint8``)."""
     if choice not in DTYPE_CHOICES:
         raise ValueError(f"dtype must be one of {DTYPE_CHOICES}, got {choice!r}")
     if choice == "auto":
-        if cpu_has_bf16_matmul():
+        if cpu_has_amx():
             return torch.bfloat16
-        return torch.qint8 if int8_available() else torch.float32
+        if int8_available():
+            return torch.qint8
+        return torch.bfloat16 if cpu_has_bf16_matmul() else torch.float32
     if choice == "int8":
         if not int8_available():
             raise ValueError("int8 products need torch's fbgemm or x86 quantized engine, absent from this build")

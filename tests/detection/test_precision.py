@@ -6,14 +6,14 @@ import pytest
 import torch
 from torch import nn
 
-from r1det.detection.precision import cpu_has_bf16_matmul, head_input_dtype, int8_copy, int8_matmul_by, resolve_dtype
+from r1det.detection.precision import cpu_has_amx, head_input_dtype, int8_copy, int8_matmul_by, resolve_dtype
 
 
 def test_resolve_dtype_names_and_auto():
     assert resolve_dtype("float32") == torch.float32
     assert resolve_dtype("bfloat16") == torch.bfloat16
     assert resolve_dtype("int8") == torch.qint8
-    assert resolve_dtype("auto") == (torch.bfloat16 if cpu_has_bf16_matmul() else torch.qint8)
+    assert resolve_dtype("auto") == (torch.bfloat16 if cpu_has_amx() else torch.qint8)
     with pytest.raises(ValueError, match="float16"):
         resolve_dtype("float16")
 

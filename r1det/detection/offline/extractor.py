@@ -57,7 +57,8 @@ class ExtractorConfig:
     head_dtype: dtype of the fc6/fc7 matrix products. "bfloat16" runs a bfloat16 copy of them, about 2-4x
         faster where the CPU has bfloat16 matrix units (AVX512-BF16 / AMX), relative error about 2e-3;
         "int8" a dynamic int8 copy (fbgemm), about 2x faster on an AVX2 CPU, relative error about 1e-2;
-        "auto" picks bfloat16 when the CPU has the units, int8 otherwise (``r1det.detection.precision``).
+        "auto" picks bfloat16 when the CPU has AMX, int8 otherwise, also on AVX512-BF16 CPUs, where int8
+        measured faster (``r1det.detection.precision``).
         The same dtype serves training and test frames, so the classifiers see the features they are
         scored on.
     fuse_backbone: run a copy of the frozen backbone with BatchNorm folded into the convolutions, in

@@ -175,7 +175,7 @@ class OnlineDetectorConfig:
         storage_dtype: dtype of cached features ("float16" halves the dataset's memory; classifiers
             are always trained in float32).
         score_dtype: dtype of the test-time kernel product of all classifiers ("auto": bfloat16 where the
-            CPU has bfloat16 matrix units, int8 otherwise; "float32" exact; see ``stacked_scorer.py`` and
+            CPU has AMX, int8 otherwise; "float32" exact; see ``stacked_scorer.py`` and
             ``r1det.detection.precision``).
     """
 

@@ -19,8 +19,9 @@ class PretrainConfig:
         scene kind for the recall; stats_frames: frames whose RoI features give the normalisation statistics.
     lr: AdamW learning rate with ``warmup_iters`` linear warm-up then cosine decay to 5 %.
     max_batches: training batches (the schedule is annealed over them; 0 = ``epochs`` full epochs). The
-        default 840 (1.12 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
-        and it fits, with rendering, in about an hour on 2 CPU cores; the shipped weights ran 840 batches.
+        default 2250 (3 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
+        and it fits, with rendering, in about 40 minutes on 2 CPU cores with the trunk's blocks 5-15 tuned;
+        the shipped weights ran 2250 batches (docs/benchmarks.md: 840 gave 0.08 less hand-held mAP).
     trunk_lr_factor: learning rate of the tuned trunk blocks (``OfflineStageConfig.tuned_levels``) relative to
         ``lr``: they start from ImageNet weights, which a new head's rate would wash out.
     train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
@@ -39,7 +40,7 @@ class PretrainConfig:
     weight_decay: float = 1e-4
     warmup_iters: int = 100
     trunk_lr_factor: float = 0.1
-    max_batches: int = 840
+    max_batches: int = 2250
     train_minutes: float = 0.0
     recall_iou: float = 0.5
     recall_top_n: int = 300

@@ -73,8 +73,9 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
               "Without `--cache-dir` the frames are rendered and cached first (about 2 min on this machine);",
-              "`r1det pretrain` alone runs the same fixed schedule (3000 frames, 840 batches); `--train-minutes`",
-              "would add a wall-clock cap (not deterministic), `--max-batches 0 --epochs 3` the full 2250 batches.",
+              "`r1det pretrain` alone runs the same fixed schedule (3000 frames, 2250 batches = 3 epochs, the trunk's",
+              "blocks 5-15 tuned); `--train-minutes` would add a wall-clock cap (not deterministic),",
+              "`--max-batches 840 --tune-trunk none` the earlier, shorter recipe with a frozen trunk.",
               "Measure recall only: `python -m r1det.detection.pretrain.train --eval-only` (renders the test frames",
               "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())

@@ -42,7 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--table-shift", default=",".join(SimSceneConfig.table_shift),
                    help="comma-separated shift factors of those scenes (r1det.sim.shift; clutter's distractors "
                         "carry no box)")
-    p.add_argument("--tune-trunk", choices=("none", "s32", "s16"), default="none",
+    p.add_argument("--tune-trunk", choices=("none", "s32", "s16"), default="s16",
                    help="train the trunk's blocks from this level on with the stage (s32: blocks 11-15, s16: 5-15; "
                         "none: the ImageNet trunk stays frozen)")
     p.add_argument("--trunk-lr-factor", type=float, default=PretrainConfig.trunk_lr_factor,
