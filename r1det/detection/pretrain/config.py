@@ -20,8 +20,9 @@ class PretrainConfig:
     lr: AdamW learning rate with ``warmup_iters`` linear warm-up then cosine decay to 5 %.
     max_batches: training batches (the schedule is annealed over them; 0 = ``epochs`` full epochs). The
         default 2250 (3 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
-        and it fits, with rendering, in about 40 minutes on 2 CPU cores with the trunk's blocks 5-15 tuned;
-        the shipped weights ran 2250 batches (docs/benchmarks.md: 840 gave 0.08 less hand-held mAP).
+        and it fits, with rendering, in about 31 minutes on 2 CPU cores with the trunk's blocks 5-15 tuned;
+        the shipped weights ran 2250 batches (docs/benchmarks.md: the earlier 840-batch, frozen-trunk stage
+        scored 0.063 less hand-held mAP on validation frames).
     trunk_lr_factor: learning rate of the tuned trunk blocks (``OfflineStageConfig.tuned_levels``) relative to
         ``lr``: they start from ImageNet weights, which a new head's rate would wash out.
     train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
