@@ -24,16 +24,19 @@ from torch import nn
 from r1det.detection.online.config import DTYPE_CHOICES
 
 
+def _cpu_reports(check: str) -> bool:
+    """``torch.cpu.<check>()``, False where this torch lacks it (private but stable since torch 2.1)."""
+    return bool(getattr(getattr(torch, "cpu", None), check, lambda: False)())
+
+
 def cpu_has_bf16_matmul() -> bool:
     """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX)."""
-    cpu = getattr(torch, "cpu", None)
-    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # private but stable since torch 2.1
-    return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
+    return _cpu_reports("_is_avx512_bf16_supported") or cpu_has_amx()
 
 
 def cpu_has_amx() -> bool:
     """Whether this CPU has AMX tiles, where oneDNN's bfloat16 products beat fbgemm's int8 ones."""
-    return bool(getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", lambda: False)())
+    return _cpu_reports("_is_amx_tile_supported")
 
 
 def int8_available() -> bool:
