@@ -102,6 +102,30 @@ def test_max_detections_and_nms(extractor):
     assert 1 < len(d) < n_proposals
 
 
+def test_class_nms_drops_lower_scoring_detections_of_other_classes_on_the_same_object(extractor):
+    import dataclasses
+
+    per_class = OnlineDetector(extractor, dataclasses.replace(CONFIG, score_threshold=-10.0))
+    per_class.train("red", frames("red", 6, seed=1))
+    per_class.train("blue", frames("blue", 6, seed=2))
+    agnostic = OnlineDetector(extractor, dataclasses.replace(per_class.config, class_nms_iou=0.5))
+    agnostic._classifiers, agnostic._refiners = per_class._classifiers, per_class._refiners  # the same models
+    img = draw("red", np.random.default_rng(3))[0]
+    full, cut = per_class.predict(img), agnostic.predict(img)
+    both = {(lab, round(float(s), 6)) for lab, s in zip(full.labels, full.scores)}
+    kept = {(lab, round(float(s), 6)) for lab, s in zip(cut.labels, cut.scores)}
+    assert set(full.labels) == {"red", "blue"}  # every proposal passes the threshold for both classes
+    assert kept < both  # a strict subset: class NMS only removes
+    assert (cut.labels[0], float(cut.scores[0])) == (full.labels[0], float(full.scores[0]))
+    for i, key in enumerate(zip(full.labels, full.scores)):
+        if (key[0], round(float(key[1]), 6)) in kept:
+            continue  # each dropped one overlaps a better detection of the other class that was kept
+        better = [j for j in range(len(cut)) if cut.labels[j] != key[0] and cut.scores[j] > key[1]]
+        assert better and float(box_iou(full.boxes[i][None], cut.boxes[better]).max()) > 0.2
+    with pytest.raises(ValueError, match="class_nms_iou"):
+        dataclasses.replace(CONFIG, class_nms_iou=0.0)
+
+
 def test_a_lower_threshold_for_one_call_adds_detections_below_and_keeps_those_above(detector):
     img = draw("red", np.random.default_rng(3))[0]
     operating = detector.predict(img)
