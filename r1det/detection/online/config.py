@@ -109,9 +109,6 @@ class MinibootstrapConfig:
             SVMs and DESIGN §5 (docs/online_detection.md has the measurement that changed it).
         positives_per_box: at most this many of those proposals per GT box, drawn at random (seeded), so that
             the training set, and the time to add a class, stays bounded.
-        other_class_negatives: the other classes' positives (their GT boxes and, by the rule above, their
-            proposals) join the first batch of negatives, all of them, as a softmax classifier's training sees
-            every other class's examples; False: only the random draw over all proposals.
         falkon: the classifier trained at each step.
         seed: seed of batch shuffling and centre sampling.
     """
@@ -123,7 +120,6 @@ class MinibootstrapConfig:
     negative_iou: float = 0.3
     positive_iou: float = 0.5
     positives_per_box: int = 4
-    other_class_negatives: bool = False
     falkon: FalkonConfig = field(default_factory=FalkonConfig)
     seed: int = 0
 
@@ -171,9 +167,6 @@ class OnlineDetectorConfig:
         refiner: box refinement.
         score_threshold: detections need a score above this.
         nms_iou: per-class NMS IoU threshold.
-        nms_on_refined: NMS compares the refined boxes (every candidate is refined first, as in Faster R-CNN);
-            False: it compares the proposals and only the kept ones are refined (two proposals that overlap
-            little can be refined onto the same object, and the second is then a duplicate, a false positive).
         class_nms_iou: after per-class NMS, a detection is dropped when a higher-scoring detection of another
             class overlaps it by more than this IoU (class-agnostic NMS; 1.0 turns it off). FALKON's one-vs-all
             scores do not compete the way a softmax does, so without it an object also shows up as each class it
@@ -194,7 +187,6 @@ class OnlineDetectorConfig:
     refiner: RefinerConfig = field(default_factory=RefinerConfig)
     score_threshold: float = 0.0
     nms_iou: float = 0.3
-    nms_on_refined: bool = False
     class_nms_iou: float = 1.0
     max_detections: int = 100
     refine_extra_batches: int = 5

@@ -184,32 +184,6 @@ class DetectionDataset:
                 parts.append(f.features[idx])
         return torch.cat(parts).float() if parts else torch.zeros(0, self.feature_dim)
 
-    def other_class_positives(self, label: str, iou_threshold: float, proposal_iou: float = 1.0, per_box: int = 0,
-                              generator: torch.Generator | None = None) -> torch.Tensor:
-        """The other classes' positives as negatives of ``label``: their GT features, and with ``proposal_iou`` < 1 up
-        to ``per_box`` proposals per box with IoU >= that on one of them (the rule of :meth:`positives`), each with IoU
-        < ``iou_threshold`` with every GT box of ``label`` in its frame. Partial frames without ``label`` give none,
-        as in :meth:`sample_negatives`. Returns Tensor[N, D] float32 (N may be 0)."""
-        parts = []
-        for f in self.frames:
-            others = [i for i, name in enumerate(f.gt_labels) if name != label]
-            if not others or (label not in f.gt_labels and f.source == PARTIAL_SOURCE):
-                continue
-            own = f.gt_boxes[f.gt_of(label)]
-            other = torch.tensor(others, dtype=torch.long)
-            other = other[negative_mask(f.gt_boxes[other], own, iou_threshold)]
-            if other.numel() == 0:
-                continue
-            parts.append(f.gt_features[other])
-            if proposal_iou < 1.0:
-                idx, _ = match_regression_samples(f.proposals, f.gt_boxes[other], proposal_iou)
-                idx = idx[negative_mask(f.proposals[idx], own, iou_threshold)]
-                cap = per_box * int(other.numel())
-                if 0 < cap < idx.numel():
-                    idx = idx[torch.randperm(idx.numel(), generator=generator)[:cap].sort().values]
-                parts.append(f.features[idx])
-        return torch.cat(parts).float() if parts else torch.zeros(0, self.feature_dim)
-
     def sample_negatives(self, label: str, n: int, iou_threshold: float, generator: torch.Generator) -> torch.Tensor:
         """Up to n negatives of the class drawn uniformly without replacement from all frames.
 

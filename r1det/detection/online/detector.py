@@ -294,11 +294,7 @@ class OnlineDetector:
                                                                   mb_cfg.negative_iou, gen))
         if negatives.shape[0] == 0:
             raise ValueError(f"class {label!r} has no negative proposal (IoU < {mb_cfg.negative_iou}) in the dataset")
-        first = None
-        if mb_cfg.other_class_negatives:
-            first = self._normalise(self.dataset.other_class_positives(
-                label, mb_cfg.negative_iou, mb_cfg.positive_iou, mb_cfg.positives_per_box, gen))
-        result = Minibootstrap(mb_cfg).fit(positives, negatives, first)
+        result = Minibootstrap(mb_cfg).fit(positives, negatives)
         feats, props, targets = self.dataset.regression_samples(label, cfg.refiner.positive_iou)
         refiner = BoxRefiner(cfg.refiner).fit(self._normalise(feats), props, targets)
         self._classifiers[label] = result.classifier
@@ -327,28 +323,17 @@ class OnlineDetector:
         if rows.numel() == 0:
             return DetectionResult.empty()
         cand_scores = scores[rows, cols]
-        size = (int(image.shape[1]), int(image.shape[0]))
-        if self.config.nms_on_refined:  # Faster R-CNN's order: decode every candidate, then NMS the boxes reported
-            boxes = self._refine(feats, proposals, rows, cols, names, size)
-            keep = batched_nms(boxes, cand_scores, cols, self.config.nms_iou)
-        else:
-            keep = batched_nms(proposals[rows], cand_scores, cols, self.config.nms_iou)
+        keep = batched_nms(proposals[rows], cand_scores, cols, self.config.nms_iou)
         if self.config.class_nms_iou < 1.0:  # keep is sorted by score, as nms wants its input
-            keep = keep[nms((boxes if self.config.nms_on_refined else proposals[rows])[keep], cand_scores[keep],
-                            self.config.class_nms_iou)]
+            keep = keep[nms(proposals[rows[keep]], cand_scores[keep], self.config.class_nms_iou)]
         keep = keep[: self.config.max_detections]
         rows, cols, cand_scores = rows[keep], cols[keep], cand_scores[keep]
-        boxes = boxes[keep] if self.config.nms_on_refined else self._refine(feats, proposals, rows, cols, names, size)
-        return DetectionResult(boxes, cand_scores.float(), [names[c] for c in cols.tolist()])
-
-    def _refine(self, feats: torch.Tensor, proposals: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor,
-                names: list[str], size: tuple[int, int]) -> torch.Tensor:
-        """Boxes Tensor[K, 4] xyxy pixels: proposal ``rows[k]`` refined by the refiner of class ``cols[k]``."""
         boxes = torch.empty(rows.numel(), 4)
+        size = (int(image.shape[1]), int(image.shape[0]))
         for c in cols.unique().tolist():
             sel = cols == c
             boxes[sel] = self._refiners[names[c]].predict(feats[rows[sel]], proposals[rows[sel]], image_size=size)
-        return boxes
+        return DetectionResult(boxes, cand_scores.float(), [names[c] for c in cols.tolist()])
 
     def _stacked_scorer(self) -> StackedScorer:
         current = list(self._classifiers.values())

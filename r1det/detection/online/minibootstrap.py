@@ -83,22 +83,14 @@ class Minibootstrap:
     def __init__(self, config: MinibootstrapConfig | None = None) -> None:
         self.config = config or MinibootstrapConfig()
 
-    def fit(self, positives: torch.Tensor, negatives: torch.Tensor,
-            first: torch.Tensor | None = None) -> MinibootstrapResult:
+    def fit(self, positives: torch.Tensor, negatives: torch.Tensor) -> MinibootstrapResult:
         """Train on positives Tensor[P, D] (P >= 1) and candidate negatives Tensor[Q, D] (Q >= 1),
         float32/float64 on any device. Only the first ``n_batches * batch_size`` negatives of a
-        seeded shuffle are used. ``first`` Tensor[F, D] are negatives that join the first batch, all of them
-        (e.g. the other classes' positives); they are evicted when easy, as any cached negative.
-        ``hard_negative_indices`` then count ``first`` as rows 0..F-1 and ``negatives`` after them."""
+        seeded shuffle are used."""
         self._check_inputs(positives, negatives)
         gen = torch.Generator().manual_seed(self.config.seed)
         batches = self.split_batches(negatives.shape[0], gen)
         cache = batches[0].to(negatives.device)  # indices into negatives
-        if first is not None and first.shape[0] > 0:
-            self._check_inputs(positives, first)
-            batches = [b + first.shape[0] for b in batches]
-            cache = torch.cat([torch.arange(first.shape[0]), batches[0]]).to(negatives.device)
-            negatives = torch.cat([first, negatives])
         model = self.train_step(positives, negatives[cache], gen)
         sizes = [int(cache.numel())]
         for batch in batches[1:]:
