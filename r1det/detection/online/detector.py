@@ -326,8 +326,7 @@ class OnlineDetector:
         keep = batched_nms(proposals[rows], cand_scores, cols, self.config.nms_iou)
         if self.config.class_nms_iou < 1.0:  # keep is sorted by score, as nms wants its input
             keep = keep[nms(proposals[rows[keep]], cand_scores[keep], self.config.class_nms_iou)]
-        keep = keep[: self.config.max_detections]
-        rows, cols, cand_scores = rows[keep], cols[keep], cand_scores[keep]
+        rows, cols, cand_scores = (t[keep[: self.config.max_detections]] for t in (rows, cols, cand_scores))
         boxes = torch.empty(rows.numel(), 4)
         size = (int(image.shape[1]), int(image.shape[0]))
         for c in cols.unique().tolist():

@@ -19,10 +19,10 @@ class PretrainConfig:
         scene kind for the recall; stats_frames: frames whose RoI features give the normalisation statistics.
     lr: AdamW learning rate with ``warmup_iters`` linear warm-up then cosine decay to 5 %.
     max_batches: training batches (the schedule is annealed over them; 0 = ``epochs`` full epochs). The
-        default 2250 (3 epochs of 3000 frames) is a fixed budget, so a run is deterministic given the seed,
-        and it fits, with rendering, in about 31 minutes on 2 CPU cores with the trunk's blocks 5-15 tuned;
-        the shipped weights ran 2250 batches (docs/benchmarks.md: the earlier 840-batch, frozen-trunk stage
-        scored 0.063 less hand-held mAP on validation frames).
+        default 2250 (one epoch of the 9000 frames) is a fixed budget, so a run is deterministic given the seed,
+        and it fits, with rendering, in about 28 minutes on 2 CPU cores with the trunk's blocks 5-15 tuned;
+        the shipped weights ran it (docs/benchmarks.md: 3 epochs of 3000 frames scored 0.029 less hand-held mAP
+        on validation frames, the earlier 840-batch, frozen-trunk stage 0.063 less than that).
     trunk_lr_factor: learning rate of the tuned trunk blocks (``OfflineStageConfig.tuned_levels``) relative to
         ``lr``: they start from ImageNet weights, which a new head's rate would wash out.
     train_minutes: wall-clock cap on training (0 = no cap). With a cap, the schedule's progress is the larger
@@ -32,7 +32,7 @@ class PretrainConfig:
 
     seed: int = 0
     data: str = "sim"
-    frames: int = 3000
+    frames: int = 9000
     eval_frames: int = 300
     stats_frames: int = 150
     epochs: int = 3

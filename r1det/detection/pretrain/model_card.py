@@ -44,11 +44,11 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
         f"{d['train_scenes']} scenes",
         *_shift_lines(c),
         f"- ground-truth boxes: {_boxes_text(d['train_boxes'])}",
-        f"- schedule: {c['epochs']} epochs planned, batch {c['batch_size']}, AdamW lr {c['lr']} (warm-up "
+        f"- schedule: {_planned_text(c, d['train_frames'])}, batch {c['batch_size']}, AdamW lr {c['lr']} (warm-up "
         f"{c['warmup_iters']} batches, cosine to 5 %), weight decay {c['weight_decay']}; "
         + _cap_text(c, metrics["losses"], d["train_frames"]),
         f"- wall time: data + cache {metrics['timing_s']['data']:.0f} s"
-        + (" (loaded from --cache-dir; rendering + caching 3000 frames took about 600 s)"
+        + (" (loaded from --cache-dir)"
            if metrics['timing_s'].get('data_from_cache_dir') else "")
         + f", training {metrics['timing_s']['train']:.0f} s on {metrics['machine']}",
         "",
@@ -72,10 +72,11 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
-              "Without `--cache-dir` the frames are rendered and cached first (about 2 min on this machine);",
-              "`r1det pretrain` alone runs the same fixed schedule (3000 frames, 2250 batches = 3 epochs, the trunk's",
+              "Without `--cache-dir` the frames are rendered and cached first (9000 frames: about 5 min on this machine);",
+              "`r1det pretrain` alone runs the same fixed schedule (9000 frames, 2250 batches = 1 epoch, the trunk's",
               "blocks 5-15 tuned); `--train-minutes` would add a wall-clock cap (not deterministic),",
-              "`--max-batches 840 --tune-trunk none` the earlier, shorter recipe with a frozen trunk.",
+              "`--frames 3000` the recipe before (3 epochs of 3000 frames), `--frames 3000 --max-batches 840 --tune-trunk none`",
+              "the earlier, shorter one with a frozen trunk.",
               "Measure recall only: `python -m r1det.detection.pretrain.train --eval-only` (renders the test frames",
               "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
@@ -97,6 +98,14 @@ def _boxes_text(b: dict[str, float]) -> str:
         return "none"
     return (f"{b['boxes']} ({b['boxes_per_frame']:.2f} per frame), side sqrt(area) p5 / median / p95 = "
             f"{b['side_p5_px']:.0f} / {b['side_median_px']:.0f} / {b['side_p95_px']:.0f} px")
+
+
+def _planned_text(c: dict[str, Any], frames: int) -> str:
+    """The planned length: ``epochs`` whole epochs, or the ``max_batches`` that cap them."""
+    planned = planned_batches(frames, c["batch_size"], c["epochs"], c.get("max_batches", 0))
+    if planned < batches_per_epoch(frames, c["batch_size"]) * c["epochs"]:
+        return f"{planned} batches planned (--max-batches; {c['epochs']} epochs would be more)"
+    return f"{c['epochs']} epochs planned"
 
 
 def _cap_text(c: dict[str, Any], losses: list[dict[str, float]], frames: int) -> str:
