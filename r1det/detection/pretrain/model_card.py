@@ -72,11 +72,11 @@ def write_model_card(path: Path, metrics: dict[str, Any]) -> None:
               "- Trained and evaluated on simulated frames only; real camera images are a domain shift.",
               "- The box predictor over the pre-training instances is kept only to initialise baselines.",
               "", "## Reproduce", "```", metrics["command"], "```",
-              "Without `--cache-dir` the frames are rendered and cached first (9000 frames: about 5 min on this machine);",
-              "`r1det pretrain` alone runs the same fixed schedule (9000 frames, 2250 batches = 1 epoch, the trunk's",
-              "blocks 5-15 tuned); `--train-minutes` would add a wall-clock cap (not deterministic),",
-              "`--frames 3000` the recipe before (3 epochs of 3000 frames), `--frames 3000 --max-batches 840 --tune-trunk none`",
-              "the earlier, shorter one with a frozen trunk.",
+              "Without `--cache-dir` the frames are rendered and cached first (9000 frames: about 5 min on this",
+              "machine); `r1det pretrain` alone runs the same fixed schedule (9000 frames, 2250 batches = 1 epoch,",
+              "the trunk's blocks 5-15 tuned); `--train-minutes` would add a wall-clock cap (not deterministic),",
+              "`--frames 3000` the recipe before (3 epochs of 3000 frames),",
+              "`--frames 3000 --max-batches 840 --tune-trunk none` the earlier, shorter one with a frozen trunk.",
               "Measure recall only: `python -m r1det.detection.pretrain.train --eval-only` (renders the test frames",
               "again unless `--cache-dir` holds them).", ""]
     atomic_write_bytes(path, "\n".join(lines).encode())
