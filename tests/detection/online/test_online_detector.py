@@ -105,13 +105,13 @@ def test_max_detections_and_nms(extractor):
 def test_class_nms_drops_lower_scoring_detections_of_other_classes_on_the_same_object(extractor):
     import dataclasses
 
-    per_class = OnlineDetector(extractor, dataclasses.replace(CONFIG, score_threshold=-10.0))
-    per_class.train("red", frames("red", 6, seed=1))
-    per_class.train("blue", frames("blue", 6, seed=2))
-    agnostic = OnlineDetector(extractor, dataclasses.replace(per_class.config, class_nms_iou=0.5))
-    agnostic._classifiers, agnostic._refiners = per_class._classifiers, per_class._refiners  # the same models
+    det = OnlineDetector(extractor, dataclasses.replace(CONFIG, score_threshold=-10.0))
+    det.train("red", frames("red", 6, seed=1))
+    det.train("blue", frames("blue", 6, seed=2))
     img = draw("red", np.random.default_rng(3))[0]
-    full, cut = per_class.predict(img), agnostic.predict(img)
+    full = det.predict(img)
+    det.config = dataclasses.replace(det.config, class_nms_iou=0.5)  # a test-time setting: the same models
+    cut = det.predict(img)
     both = {(lab, round(float(s), 6)) for lab, s in zip(full.labels, full.scores)}
     kept = {(lab, round(float(s), 6)) for lab, s in zip(cut.labels, cut.scores)}
     assert set(full.labels) == {"red", "blue"}  # every proposal passes the threshold for both classes
